@@ -1,0 +1,179 @@
+"""Frozen, validated parameter dataclasses loaded from TOML.
+
+Every numeric field of a parameter dataclass may carry an allowed range (see :func:`param`).
+``__post_init__`` of those classes calls :func:`validate`, so an instance can never hold a value
+outside its range. :func:`load` reads a TOML file into a dataclass tree and reports problems as
+:class:`~common.errors.ConfigError` naming the file, the line, the key, the value and the range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+from common.errors import ConfigError
+
+T = TypeVar("T")
+
+
+@dataclasses.dataclass(frozen=True)
+class Range:
+    """Allowed interval of a numeric parameter; open ends exclude the bound."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def contains(self, value: float) -> bool:
+        if self.lo is not None and (value <= self.lo if self.lo_open else value < self.lo):
+            return False
+        return not (self.hi is not None and (value >= self.hi if self.hi_open else value > self.hi))
+
+    def __str__(self) -> str:
+        left = "(" if self.lo_open or self.lo is None else "["
+        right = ")" if self.hi_open or self.hi is None else "]"
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        return f"{left}{lo}, {hi}{right}"
+
+
+def param(
+    default: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with a default, an allowed range and a one-line doc (with units)."""
+    rng = Range(lo, hi, lo_open, hi_open)
+    return dataclasses.field(default=default, metadata={"range": rng, "doc": doc})
+
+
+def validate(obj: Any, where: str = "") -> None:
+    """Check every ranged numeric field of dataclass ``obj``; raise ConfigError on the first bad one."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        rng: Range | None = f.metadata.get("range")
+        key = f"{where}{f.name}"
+        if isinstance(value, bool) or rng is None:
+            continue
+        if isinstance(value, int | float):
+            if not math.isfinite(value):
+                raise ConfigError(f"{key} = {value!r} is not a finite number (allowed {rng})")
+            if not rng.contains(value):
+                raise ConfigError(f"{key} = {value!r} is out of range (allowed {rng})")
+
+
+def _key_line(text: str, table: str, key: str) -> int | None:
+    """Best-effort line number (1-based) of ``key`` inside TOML table ``table`` ('' = root)."""
+    current = ""
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if line.startswith("[") and line.endswith("]"):
+            current = line.strip("[]").strip()
+            continue
+        if current == table and line.split("=", 1)[0].strip() == key and "=" in line:
+            return number
+    return None
+
+
+def _is_dataclass_type(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _coerce(tp: Any, value: Any, key: str) -> Any:
+    """Convert a TOML value to the annotated field type, or raise ConfigError."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(args[0], value, key)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key} = {value!r} must be a number")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} = {value!r} must be an integer")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} = {value!r} must be true or false")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} = {value!r} must be a string")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{key} = {value!r} must be an array")
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(f"{key} = {value!r} must have {len(args)} elements")
+        return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    return value
+
+
+def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
+    """Build dataclass ``cls`` from a (nested) mapping; unknown keys are an error."""
+    if not _is_dataclass_type(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(
+            f"unknown key {where}{unknown[0]!s} (known keys: {', '.join(sorted(names))})"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        tp = hints[name]
+        key = f"{where}{name}"
+        if _is_dataclass_type(tp):
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{key} must be a table")
+            kwargs[name] = from_mapping(tp, value, f"{key}.")
+        else:
+            kwargs[name] = _coerce(tp, value, key)
+    return cls(**kwargs)
+
+
+def load(path: str | Path, cls: type[T]) -> T:
+    """Read TOML file ``path`` into dataclass ``cls``; errors name the file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+    try:
+        return from_mapping(cls, data)
+    except ConfigError as exc:
+        msg = str(exc)
+        key = msg.split(" ", 1)[0].removeprefix("unknown key ")
+        if msg.startswith("unknown key "):
+            key = msg.removeprefix("unknown key ").split(" ", 1)[0]
+        table, _, leaf = key.rpartition(".")
+        line = _key_line(text, table, leaf.split("[", 1)[0])
+        where = f"{path}:{line}" if line else str(path)
+        raise ConfigError(f"{where}: {msg}") from exc
+
+
+def with_overrides(obj: T, **changes: Any) -> T:
+    """A copy of frozen dataclass ``obj`` with ``changes`` applied (and validated again)."""
+    return dataclasses.replace(obj, **changes)  # type: ignore[type-var]

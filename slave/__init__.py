@@ -1,0 +1,1 @@
+"""Robot side: plant, look-ahead control, world, laser, perception and the slave daemon."""
