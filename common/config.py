@@ -59,7 +59,7 @@ def param(
 
 
 def validate(obj: Any, where: str = "") -> None:
-    """Check every ranged numeric field of dataclass ``obj``; raise ConfigError on the first bad one."""
+    """Check every ranged numeric field of dataclass ``obj``; raise ConfigError if one is bad."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         rng: Range | None = f.metadata.get("range")
@@ -117,12 +117,13 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     if origin is tuple:
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{key} = {value!r} must be an array")
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise ConfigError(f"{key} = {value!r} must have {len(args)} elements")
-        return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        targs = typing.get_args(tp)
+        if len(targs) == 2 and targs[1] is Ellipsis:
+            return tuple(_coerce(targs[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+        if len(targs) != len(value):
+            raise ConfigError(f"{key} = {value!r} must have {len(targs)} elements")
+        pairs = enumerate(zip(targs, value, strict=True))
+        return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in pairs)
     return value
 
 
@@ -164,14 +165,22 @@ def load(path: str | Path, cls: type[T]) -> T:
     try:
         return from_mapping(cls, data)
     except ConfigError as exc:
-        msg = str(exc)
-        key = msg.split(" ", 1)[0].removeprefix("unknown key ")
-        if msg.startswith("unknown key "):
-            key = msg.removeprefix("unknown key ").split(" ", 1)[0]
-        table, _, leaf = key.rpartition(".")
-        line = _key_line(text, table, leaf.split("[", 1)[0])
+        msg = str(exc).removeprefix("unknown key ")
+        key = msg.split(" ", 1)[0].split("[", 1)[0]
+        line = _find_key_line(text, key)
         where = f"{path}:{line}" if line else str(path)
-        raise ConfigError(f"{where}: {msg}") from exc
+        raise ConfigError(f"{where}: {exc}") from exc
+
+
+def _find_key_line(text: str, dotted: str) -> int | None:
+    """Line of a dotted key; falls back to shorter table paths (validation prefixes differ)."""
+    parts = dotted.split(".")
+    for start in range(len(parts)):
+        sub = parts[start:]
+        line = _key_line(text, ".".join(sub[:-1]), sub[-1])
+        if line:
+            return line
+    return None
 
 
 def with_overrides(obj: T, **changes: Any) -> T:

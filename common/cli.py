@@ -1,0 +1,77 @@
+"""The ``teleop`` command: one entry point, one subcommand per job.
+
+Subcommand modules are imported lazily so ``teleop --help`` stays fast and a missing optional
+piece cannot break the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Callable, Sequence
+
+from common import __version__
+
+# name -> (module, help); each module defines add_arguments(parser) and run(args) -> int
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("common.demo", "run the demo (headless closed loop in a shipped map)"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="teleop",
+        description=(
+            "passive-teleop: passive haptic teleoperation of a differential-drive robot "
+            "(Pioneer 3-DX) with potential-field force feedback over Eclipse Zenoh."
+        ),
+        epilog="Run 'teleop COMMAND --help' for the options of one command.",
+    )
+    parser.add_argument("--version", action="version", version=f"passive-teleop {__version__}")
+    parser.add_argument(
+        "--log-level",
+        default="info",
+        choices=["debug", "info", "warning", "error"],
+        help="logging verbosity (default: info)",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        p = sub.add_parser(name, help=help_text, description=module.__doc__)
+        p.add_argument(
+            "--log-level",
+            default=argparse.SUPPRESS,
+            choices=["debug", "info", "warning", "error"],
+            help="logging verbosity (default: info)",
+        )
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=getattr(logging, args.log_level.upper()),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    run: Callable[[argparse.Namespace], int] | None = getattr(args, "_run", None)
+    if run is None:
+        parser.print_help()
+        return 2
+    from common.errors import TeleopError
+
+    try:
+        return run(args)
+    except TeleopError as exc:
+        print(f"teleop {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
