@@ -39,6 +39,9 @@ class ControlParams:
     """Compensate L̇, L̈ in ẏ and ÿ (False reproduces the naive law, for comparison)."""
     apply_limits: bool = True
     """Apply the actuator limits of RobotParams to μ (False only for pure-math tests)."""
+    allow_reverse: bool = False
+    """Let the profile command v < 0. Off: the paper forbids driving backward (§5), the
+    virtual obstacle shapes what the operator feels and this floor makes it a guarantee."""
 
     def __post_init__(self) -> None:
         validate(self, "control.")
@@ -114,13 +117,21 @@ def output_point(state: PlantState, L: float, model: DriveModel) -> Vec2:
 
 
 def limit_accel(
-    v: float, w: float, vdot: float, wdot: float, robot: RobotParams, dt: float
+    v: float,
+    w: float,
+    vdot: float,
+    wdot: float,
+    robot: RobotParams,
+    dt: float,
+    allow_reverse: bool = True,
 ) -> tuple[float, float, bool]:
     """Bound (v̇, ω̇) like the MobileSim p3dx velocity profile.
 
     Translational acceleration is at most ``accel`` while |v| grows and at most ``decel``
     while it shrinks; rotational acceleration at most ``turn_accel``; and the acceleration is
     reduced so that after one tick of ``dt`` [s] |v| ≤ max_speed and |ω| ≤ max_turn_rate.
+    Without ``allow_reverse`` v̇ is also raised so that v does not become negative (and a
+    negative v, e.g. after a stall, is brought back to 0 within the accel limit).
     Returns (v̇, ω̇, limited).
     """
     vdot0, wdot0 = vdot, wdot
@@ -132,6 +143,8 @@ def limit_accel(
         vdot = max((robot.max_speed - v) / dt, -robot.decel)
     elif v_next < -robot.max_speed:
         vdot = min((-robot.max_speed - v) / dt, robot.decel)
+    if not allow_reverse and v + vdot * dt < 0.0:
+        vdot = -v / dt if v >= 0.0 else min(-v / dt, robot.decel)
     wdot = min(max(wdot, -robot.turn_accel), robot.turn_accel)
     w_next = w + wdot * dt
     if w_next > robot.max_turn_rate:
@@ -201,7 +214,7 @@ def control(
     mu_raw = (vdot * inv_r + wdot * half_inv_c, vdot * inv_r - wdot * half_inv_c)
     limited = False
     if params.apply_limits:
-        vdot, wdot, limited = limit_accel(v, w, vdot, wdot, robot, dt)
+        vdot, wdot, limited = limit_accel(v, w, vdot, wdot, robot, dt, params.allow_reverse)
     mur = vdot * inv_r + wdot * half_inv_c
     mul = vdot * inv_r - wdot * half_inv_c
 
@@ -216,4 +229,20 @@ def control(
         y_dot=(ydx, ydy),
         u=(ux, uy),
         limited=limited,
+    )
+
+
+def brake(state: PlantState, model: DriveModel, robot: RobotParams, dt: float) -> Vec2:
+    """Wheel torques that bring v and ω to zero at the deceleration limits (a safety stop)."""
+    wr, wl = state.omega_r, state.omega_l
+    v = 0.5 * model.r * (wr + wl)
+    w = model.c * (wr - wl)
+    vdot = -math.copysign(min(robot.decel, abs(v) / dt), v)
+    wdot = -math.copysign(min(robot.turn_accel, abs(w) / dt), w)
+    mur = vdot / model.r + wdot * 0.5 / model.c
+    mul = vdot / model.r - wdot * 0.5 / model.c
+    phidot = w
+    return (
+        model.k * phidot * wl + model.m11 * mur + model.m12 * mul,
+        -model.k * phidot * wr + model.m12 * mur + model.m11 * mul,
     )

@@ -140,7 +140,8 @@ def test_backward_reference_makes_the_robot_u_turn() -> None:
     def backwards(t: float) -> Reference:
         return Reference((0.3 - 0.3 * t, 0.0), (-0.3, 0.0))
 
-    samples, state = track(backwards, 15.0, start=(0.0, 0.0, 0.05))
+    pure = ControlParams(allow_reverse=True)  # the bare law, without the no-reverse floor
+    samples, state = track(backwards, 15.0, start=(0.0, 0.0, 0.05), params=pure)
     final = math.atan2(math.sin(state.heading(MODEL)), math.cos(state.heading(MODEL)))
     assert abs(final) == pytest.approx(math.pi, abs=0.02)  # now faces −x, the way it is sent
     assert samples[-1].v > 0.25  # drives forward in the new direction
@@ -186,3 +187,27 @@ def test_speed_never_exceeds_limit_under_a_runaway_reference() -> None:
 
     samples, _ = track(runaway, 8.0, start=(0.0, 0.0, 0.0))
     assert max(s.v for s in samples) == pytest.approx(ROBOT.max_speed, abs=1e-9)
+
+
+def test_no_reverse_floor_keeps_v_non_negative() -> None:
+    def backwards(t: float) -> Reference:
+        return Reference((0.3 - 0.3 * t, 0.0), (-0.3, 0.0))
+
+    samples, _ = track(backwards, 15.0, start=(0.0, 0.0, 0.05))
+    assert min(s.v for s in samples) >= -1e-6  # rounding of the torque hold over a tick
+    reverse = ControlParams(allow_reverse=True)
+    samples, _ = track(backwards, 15.0, start=(0.0, 0.0, 0.05), params=reverse)
+    assert min(s.v for s in samples) < -0.05  # without the floor the robot does back up
+
+
+def test_brake_stops_within_decel_limit() -> None:
+    from slave.control import brake
+
+    state = dataclasses.replace(PlantState.at_pose(0, 0, 0, MODEL), omega_r=10.0, omega_l=8.0)
+    v0, _ = state.speed(MODEL)
+    t = 0.0
+    while abs(state.speed(MODEL)[0]) > 1e-9 or abs(state.speed(MODEL)[1]) > 1e-9:
+        state = step(state, brake(state, MODEL, ROBOT, DT), MODEL, DT)
+        t += DT
+        assert t < 5.0
+    assert t == pytest.approx(v0 / ROBOT.decel, abs=2 * DT)
