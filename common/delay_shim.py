@@ -1,0 +1,131 @@
+"""A seeded, clock-free model of a bad link: delay, jitter, loss, reordering and cuts.
+
+Either daemon can pass its outgoing (or incoming) payloads through a :class:`DelayShim`::
+
+    shim.push(payload, now)            # instead of sending
+    for p in shim.pop_ready(now):      # every loop tick
+        send(p)
+
+The shim never reads a clock: ``now`` (s, any monotonic time base) is passed in, so tests and
+simulations are deterministic. It is off by default: with zero delay, jitter and loss a pushed
+payload is ready at once. Not thread-safe: use it from one loop.
+"""
+
+from __future__ import annotations
+
+import collections
+import heapq
+import itertools
+import math
+from typing import Generic, TypeVar
+
+import numpy as np
+
+from common.errors import ConfigError
+
+T = TypeVar("T")
+
+
+class DelayShim(Generic[T]):
+    """Delay each payload by ``delay_s`` ± uniform ``jitter_s``, drop it with prob. ``loss``.
+
+    The release time of a payload pushed at ``now`` is ``now + delay_s + U(-jitter_s,
+    jitter_s)``, floored at ``now`` (a jitter larger than the delay skews the mean). With
+    ``keep_order`` (default) a payload is never released before one pushed earlier (its
+    release time is raised to the previous one's), as on a TCP link; otherwise payloads may
+    overtake each other. The random stream is ``numpy.random.default_rng(seed)``: the same
+    seed and push sequence give the same output.
+    """
+
+    def __init__(
+        self,
+        delay_s: float = 0.0,
+        jitter_s: float = 0.0,
+        loss: float = 0.0,
+        seed: int = 0,
+        keep_order: bool = True,
+    ) -> None:
+        for name, value, hi in (("delay_s", delay_s, 60.0), ("jitter_s", jitter_s, 60.0)):
+            if not (math.isfinite(value) and 0.0 <= value <= hi):
+                raise ConfigError(f"delay shim {name} = {value!r} outside [0, {hi:g}] s")
+        if not 0.0 <= loss <= 1.0:
+            raise ConfigError(f"delay shim loss = {loss!r} outside [0, 1]")
+        self.delay_s = delay_s
+        self.jitter_s = jitter_s
+        self.loss = loss
+        self.keep_order = keep_order
+        self._rng = np.random.default_rng(seed)
+        self._fifo: collections.deque[tuple[float, T]] = collections.deque()
+        self._heap: list[tuple[float, int, T]] = []
+        self._order = itertools.count()
+        self._last_release = -math.inf
+        self._cut_until = -math.inf
+        self.pushed = 0
+        """Payloads offered to the shim."""
+        self.released = 0
+        """Payloads returned by :meth:`pop_ready`."""
+        self.lost = 0
+        """Payloads dropped by random loss."""
+        self.cut_dropped = 0
+        """Payloads dropped by a cut (in flight when it began, or pushed during it)."""
+
+    @property
+    def enabled(self) -> bool:
+        """False when the shim passes everything through unchanged."""
+        return self.delay_s > 0.0 or self.jitter_s > 0.0 or self.loss > 0.0
+
+    @property
+    def pending(self) -> int:
+        """Payloads in flight (pushed, not yet released or dropped)."""
+        return len(self._fifo) + len(self._heap)
+
+    @property
+    def next_release(self) -> float | None:
+        """Release time of the next payload in flight, s, or None if none is."""
+        if self._fifo:
+            return self._fifo[0][0]
+        return self._heap[0][0] if self._heap else None
+
+    def cut(self, until: float) -> None:
+        """Cut the link until time ``until``: drop what is in flight and every push before it.
+
+        ``cut(math.inf)`` drops everything until :meth:`restore`.
+        """
+        self.cut_dropped += self.pending
+        self._fifo.clear()
+        self._heap.clear()
+        self._cut_until = until
+
+    def restore(self) -> None:
+        """End a cut now."""
+        self._cut_until = -math.inf
+
+    def push(self, payload: T, now: float) -> None:
+        """Offer ``payload`` to the link at time ``now`` (s)."""
+        self.pushed += 1
+        if now < self._cut_until:
+            self.cut_dropped += 1
+            return
+        if self.loss > 0.0 and self._rng.random() < self.loss:
+            self.lost += 1
+            return
+        release = now + self.delay_s
+        if self.jitter_s > 0.0:
+            release = max(now, release + self._rng.uniform(-self.jitter_s, self.jitter_s))
+        if self.keep_order:
+            release = max(release, self._last_release)
+            self._last_release = release
+            self._fifo.append((release, payload))
+        else:
+            heapq.heappush(self._heap, (release, next(self._order), payload))
+
+    def pop_ready(self, now: float) -> list[T]:
+        """Every payload whose release time is ≤ ``now``, in release order."""
+        out: list[T] = []
+        fifo, heap = self._fifo, self._heap
+        while fifo and fifo[0][0] <= now:
+            out.append(fifo.popleft()[1])
+        while heap and heap[0][0] <= now:
+            out.append(heapq.heappop(heap)[2])
+        self.released += len(out)
+        return out

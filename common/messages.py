@@ -1,0 +1,246 @@
+"""Wire messages: one frozen dataclass per Zenoh key (see docs/protocol.md).
+
+Every message carries the envelope ``v`` (schema version), ``seq`` (≥ 0, increasing per
+sender session) and ``stamp`` (sender's monotonic clock, s). Units are SI, angles in rad,
+vectors in the world frame unless a field says otherwise. Fields hold plain Python values:
+``float``/``int``/``bool``/``str`` and tuples (fixed-size vectors and variable arrays alike, so
+a message is immutable all the way down); convert numpy arrays at the boundary
+(``tuple(a.tolist())``). Construction does not validate (it is on the 1 kHz path);
+:func:`common.codec.check` and every ``decode`` do. Ranges are listed in docs/protocol.md and
+enforced by :mod:`common.codec`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Final
+
+from common import SCHEMA_VERSION, __version__
+
+Vec2 = tuple[float, float]
+"""A 2-vector [x, y] (world frame unless stated)."""
+Vec3 = tuple[float, float, float]
+"""A pose [x, y, φ]: m, m, rad (world frame)."""
+
+MODES: Final = ("idle", "driving", "stopping", "stopped", "estop")
+"""Allowed values of :attr:`State.mode`."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Cmd:
+    """Master → slave at 1 kHz: hand-target velocity/acceleration from the haptic mapping."""
+
+    v: int = SCHEMA_VERSION
+    """Schema version of the sender."""
+    seq: int
+    """Sequence number, ≥ 0, increasing per master session."""
+    stamp: float
+    """Master's monotonic clock when sent, s."""
+    session: str
+    """Master session id (1..64 characters of [A-Za-z0-9_-]); also its liveliness chunk."""
+    enable: bool
+    """Deadman: True while the operator holds the stylus button."""
+    L: float
+    """Look-ahead distance, m, 0 < L ≤ 5 (eq 19)."""
+    vel: Vec2
+    """Hand-target velocity ŷ̇, world frame, m/s, |each| ≤ 10."""
+    acc: Vec2
+    """Hand-target acceleration ŷ̈, world frame, m/s², |each| ≤ 100."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Feedback:
+    """Slave → master at 1 kHz: the resultant repulsive force for the haptic device."""
+
+    v: int = SCHEMA_VERSION
+    """Schema version of the sender."""
+    seq: int
+    """Sequence number, ≥ 0, increasing per slave run."""
+    stamp: float
+    """Slave's monotonic clock when sent, s."""
+    cmd_seq: int
+    """``seq`` of the last applied Cmd, or -1 if none yet."""
+    cmd_stamp: float
+    """``stamp`` of the last applied Cmd (master clock, s), 0.0 if none yet."""
+    force: Vec2
+    """Resultant force F_o + F_v, world frame, N, |each| ≤ 1e6."""
+    force_obstacles: Vec2
+    """Repulsion of the sensed obstacles F_o, world frame, N, |each| ≤ 1e6."""
+    force_virtual: Vec2
+    """Repulsion of the virtual obstacle F_v, world frame, N, |each| ≤ 1e6."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class State:
+    """Slave → master at 50 Hz: robot, controller and daemon status."""
+
+    v: int = SCHEMA_VERSION
+    """Schema version of the sender."""
+    seq: int
+    """Sequence number, ≥ 0, increasing per slave run."""
+    stamp: float
+    """Slave's monotonic clock when sent, s."""
+    pose: Vec3
+    """Axle midpoint P0 and heading [x, y, φ], world frame, m, m, rad."""
+    wheel_speeds: Vec2
+    """Wheel angular speeds [ωr, ωl], rad/s."""
+    speed: Vec2
+    """Forward speed and yaw rate [v, ω], m/s, rad/s."""
+    ref_point: Vec2
+    """Look-ahead output point y (eq 8), world frame, m."""
+    target: Vec2
+    """Hand target ŷ, world frame, m."""
+    L: float
+    """Look-ahead distance in use, m, 0 < L ≤ 5."""
+    mode: str
+    """One of :data:`MODES`."""
+    stop_reason: str
+    """Why the robot is stopping/stopped/in estop ("" if it is not), ≤ 128 characters."""
+    contacts: int
+    """Number of wall contacts since start, ≥ 0."""
+    min_clearance: float
+    """Smallest sensed obstacle distance, m, ≥ 0 (range_max when nothing is sensed)."""
+    virtual_obstacle: Vec2
+    """Position of the virtual obstacle (eq 20, 21), world frame, m."""
+    locked: bool
+    """True while the virtual obstacle is locked in place (backward command)."""
+    force: Vec2
+    """Resultant force F_o + F_v, world frame, N (as in Feedback)."""
+    controller: str
+    """Master session holding control, "" if none."""
+    rejects: dict[str, int]
+    """Rejected incoming messages by reason tag (≤ 32 entries), each ≥ 0."""
+    overruns: int
+    """Control loop overruns since start, ≥ 0."""
+    loop_hz: float
+    """Measured control loop rate, Hz, ≥ 0."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Scan:
+    """Slave → master at 10 Hz: one laser scan and the perceived obstacle particles."""
+
+    v: int = SCHEMA_VERSION
+    """Schema version of the sender."""
+    seq: int
+    """Sequence number, ≥ 0, increasing per slave run."""
+    stamp: float
+    """Slave's monotonic clock at the scan, s."""
+    angle_min: float
+    """Angle of the first beam in the robot frame, rad, |angle_min| ≤ 2π."""
+    angle_increment: float
+    """Angle between consecutive beams, rad, 0 < increment ≤ π."""
+    range_max: float
+    """Maximum range, m, 0 < range_max ≤ 1000; a beam with no return reads range_max."""
+    ranges: tuple[float, ...]
+    """Beam ranges, m, each in [0, range_max], at most 1081 beams."""
+    pose: Vec3
+    """Robot pose [x, y, φ] at the scan, world frame, m, m, rad."""
+    particles: tuple[Vec2, ...]
+    """Closest sensed point per angular sector, world frame, m, at most 360."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Info:
+    """Reply of the slave's ``info`` queryable: what the slave is and speaks."""
+
+    v: int = SCHEMA_VERSION
+    """Schema version of the sender."""
+    seq: int
+    """Reply counter, ≥ 0."""
+    stamp: float
+    """Slave's monotonic clock when replying, s."""
+    robot: str
+    """Robot id (the ``<robot>`` key chunk)."""
+    world: str
+    """World (map) name, ≤ 256 characters."""
+    robot_params: dict[str, float]
+    """Robot parameters by name (SI units, e.g. "wheel_radius": 0.0975), ≤ 64 entries."""
+    rates: dict[str, float]
+    """Publish/loop rates by name, Hz, ≥ 0 (e.g. "feedback": 1000.0), ≤ 32 entries."""
+    software: str
+    """Software version of the slave (``common.__version__``)."""
+    schema: int
+    """Schema version the slave speaks (equals ``v``)."""
+    rejects: dict[str, int]
+    """Rejected incoming messages by reason tag so far, each ≥ 0."""
+
+
+Message = Cmd | Feedback | State | Scan | Info
+"""Any wire message."""
+
+MESSAGE_TYPES: Final[tuple[type[Message], ...]] = (Cmd, Feedback, State, Scan, Info)
+"""Every wire message class, in protocol order."""
+
+
+def examples() -> tuple[Cmd, Feedback, State, Scan, Info]:
+    """One representative instance of each message, in protocol order.
+
+    Used by docs/protocol.md (example payloads and sizes), bench/bench_codec.py and the tests;
+    the Scan is full size (181 beams, 36 particles) so sizes and timings are realistic.
+    """
+    beams = 181
+    ranges = tuple(round(2.0 + 1.5 * ((i * 37) % 100) / 100.0, 3) for i in range(beams))
+    particles = tuple((round(1.0 + 0.05 * i, 3), round(-2.0 + 0.1 * i, 3)) for i in range(36))
+    return (
+        Cmd(
+            seq=1234,
+            stamp=5321.0125,
+            session="9f2c4e1ab07d3e55",
+            enable=True,
+            L=0.35,
+            vel=(0.12, 0.4),
+            acc=(0.0, -0.25),
+        ),
+        Feedback(
+            seq=8812,
+            stamp=1042.5,
+            cmd_seq=1233,
+            cmd_stamp=5321.0115,
+            force=(-0.8, 1.25),
+            force_obstacles=(-0.8, 0.5),
+            force_virtual=(0.0, 0.75),
+        ),
+        State(
+            seq=177,
+            stamp=1042.48,
+            pose=(1.25, -0.5, 1.5708),
+            wheel_speeds=(3.1, 2.9),
+            speed=(0.293, 0.118),
+            ref_point=(1.25, -0.15),
+            target=(1.27, -0.12),
+            L=0.35,
+            mode="driving",
+            stop_reason="",
+            contacts=0,
+            min_clearance=0.82,
+            virtual_obstacle=(1.25, -0.8),
+            locked=False,
+            force=(-0.8, 1.25),
+            controller="9f2c4e1ab07d3e55",
+            rejects={"out_of_range": 2},
+            overruns=3,
+            loop_hz=999.8,
+        ),
+        Scan(
+            seq=35,
+            stamp=1042.4,
+            angle_min=-1.5707963267948966,
+            angle_increment=0.017453292519943295,
+            range_max=32.767,
+            ranges=ranges,
+            pose=(1.25, -0.5, 1.5708),
+            particles=particles,
+        ),
+        Info(
+            seq=0,
+            stamp=1042.6,
+            robot="p3dx",
+            world="office",
+            robot_params={"wheel_radius": 0.0975, "half_track": 0.165, "mass": 9.0},
+            rates={"control": 1000.0, "feedback": 1000.0, "state": 50.0, "scan": 10.0},
+            software=__version__,
+            schema=SCHEMA_VERSION,
+            rejects={},
+        ),
+    )

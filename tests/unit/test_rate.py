@@ -1,0 +1,171 @@
+"""RateLoop behaviour with an injected fake clock (no real timing is asserted here)."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from common.errors import ConfigError
+from common.rate import RateLoop, prepare_thread
+
+P = 0.001
+
+
+class FakeTime:
+    """A clock that only moves when slept on, worked in, or (optionally) read."""
+
+    def __init__(self, start: float = 100.0, oversleep: float = 0.0, per_read: float = 0.0):
+        self.t = start
+        self.oversleep = oversleep
+        self.per_read = per_read
+        self.sleeps: list[float] = []
+
+    def clock(self) -> float:
+        self.t += self.per_read
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        assert dt > 0.0
+        self.sleeps.append(dt)
+        self.t += dt + self.oversleep
+
+    def work(self, dt: float) -> None:
+        self.t += dt
+
+
+def make(ft: FakeTime, **kw: float) -> RateLoop:
+    kw.setdefault("spin_s", 0.0)
+    return RateLoop(P, clock=ft.clock, sleep=ft.sleep, **kw)
+
+
+def test_first_wait_anchors_the_grid_without_sleeping() -> None:
+    ft = FakeTime()
+    loop = make(ft)
+    assert loop.next_deadline is None
+    assert loop.wait() == 0.0
+    assert ft.sleeps == [] and loop.ticks == 1
+    assert loop.next_deadline == pytest.approx(100.0 + P)
+
+
+def test_ticks_land_on_absolute_deadlines_despite_work() -> None:
+    ft = FakeTime()
+    loop = make(ft)
+    loop.wait()
+    starts = []
+    for k in range(1, 1001):
+        ft.work(0.4 * P if k % 2 else 0.1 * P)
+        loop.wait()
+        starts.append(ft.t)
+        assert ft.t == pytest.approx(100.0 + k * P, abs=1e-9)
+    assert loop.overruns == 0 and loop.skipped == 0
+    assert ft.t == pytest.approx(100.0 + 1000 * P)  # no drift: not 1000 * (P + work)
+
+
+def test_oversleep_within_threshold_is_not_an_overrun_but_beyond_is() -> None:
+    ft = FakeTime(oversleep=0.3 * P)
+    loop = make(ft)
+    loop.wait()
+    assert loop.wait() == pytest.approx(0.3 * P)
+    assert loop.overruns == 0
+    ft.oversleep = 0.6 * P
+    assert loop.wait() == pytest.approx(0.6 * P)
+    assert loop.overruns == 1 and loop.skipped == 0
+
+
+@pytest.mark.parametrize(
+    ("work", "overrun", "skipped"),
+    [(1.3 * P, 0, 0), (1.7 * P, 1, 0), (3.2 * P, 1, 2), (10.05 * P, 1, 9)],
+)
+def test_long_work_counts_overruns_and_skips_missed_deadlines(
+    work: float, overrun: int, skipped: int
+) -> None:
+    ft = FakeTime()
+    loop = make(ft)
+    loop.wait()
+    ft.work(work)
+    t_late = ft.t
+    loop.wait()
+    assert ft.sleeps == []  # already late: no sleep
+    assert (loop.overruns, loop.skipped) == (overrun, skipped)
+    # No burst: the next tick waits for the next grid point after the late tick.
+    loop.wait()
+    assert ft.t > t_late
+    k = round((ft.t - 100.0) / P)
+    assert ft.t == pytest.approx(100.0 + k * P, abs=1e-9)
+    assert ft.t - t_late <= P + 1e-12
+    assert loop.overruns == overrun
+
+
+def test_badly_late_loop_does_not_run_catch_up_ticks() -> None:
+    ft = FakeTime()
+    loop = make(ft)
+    loop.wait()
+    ft.work(50.5 * P)
+    loop.wait()
+    for _ in range(5):
+        loop.wait()
+    assert len(ft.sleeps) == 5 and ft.sleeps[0] == pytest.approx(0.5 * P)
+    assert all(s == pytest.approx(P) for s in ft.sleeps[1:])
+    assert loop.ticks == 7 and loop.skipped == 49
+
+
+def test_spin_covers_the_last_part_of_the_wait() -> None:
+    ft = FakeTime(per_read=0.01 * P)
+    loop = make(ft, spin_s=0.2 * P)
+    loop.wait()
+    deadline = loop.next_deadline
+    assert deadline is not None
+    loop.wait()
+    assert ft.sleeps and ft.sleeps[0] == pytest.approx(0.8 * P - 0.01 * P, abs=1e-9)
+    assert deadline <= ft.t <= deadline + 0.011 * P
+
+
+def test_measured_rate() -> None:
+    ft = FakeTime()
+    loop = make(ft, rate_window_s=0.5)
+    for _ in range(1501):
+        loop.wait()
+    assert loop.rate_hz == pytest.approx(1000.0)
+    ft.oversleep = 1.5 * P  # every tick now takes two periods (one deadline skipped)
+    for _ in range(1000):
+        loop.wait()
+    assert loop.rate_hz == pytest.approx(500.0, rel=0.01)
+
+
+def test_reset_restarts_the_grid_without_counting_the_pause() -> None:
+    ft = FakeTime()
+    loop = make(ft)
+    loop.wait()
+    loop.wait()
+    loop.reset()
+    ft.work(5.0)
+    assert loop.wait() == 0.0
+    assert loop.overruns == 0 and loop.skipped == 0
+    assert loop.next_deadline == pytest.approx(ft.t + P)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"period_s": 0.0},
+        {"period_s": -1.0},
+        {"period_s": P, "late_fraction": 0.0},
+        {"period_s": P, "spin_s": 2 * P},
+        {"period_s": P, "rate_window_s": 0.0},
+    ],
+)
+def test_bad_parameters_raise_config_error(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ConfigError):
+        RateLoop(**kwargs)  # type: ignore[arg-type]
+
+
+def test_prepare_thread_reports_instead_of_raising() -> None:
+    notes: list[str] = []
+    # Its own thread, so the test process keeps its scheduling.
+    worker = threading.Thread(target=lambda: notes.extend(prepare_thread()))
+    worker.start()
+    worker.join(timeout=5.0)
+    assert notes and all(isinstance(n, str) for n in notes)
+    with pytest.raises(ConfigError, match="priority"):
+        prepare_thread(realtime=True, priority=0)
