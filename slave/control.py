@@ -177,15 +177,21 @@ def control(
     Raises ValueError if L ≤ 0 or any input is NaN or infinite.
     """
     L, Ld, Ldd = look
-    _check_finite("L", L, Ld, Ldd)
+    (tx, ty), (tvx, tvy), (tax, tay) = ref
+    fx, fy = force
+    wr, wl = state.omega_r, state.omega_l
+    # One isfinite over the sum catches any NaN or ±inf (inf − inf is NaN too); the
+    # detailed checks run only then, to say which input it was.
+    total = L + Ld + Ldd + tx + ty + tvx + tvy + tax + tay + fx + fy
+    total += state.x + state.y + state.theta_r + state.theta_l + wr + wl
+    if not math.isfinite(total):
+        _check_finite("L", L, Ld, Ldd)
+        _check_finite("reference", tx, ty, tvx, tvy, tax, tay)
+        _check_finite("force", fx, fy)
+        _check_finite("state", state.x, state.y, state.theta_r, state.theta_l, wr, wl)
+        raise ValueError("control inputs are too large to be meaningful")
     if L <= 0.0:
         raise ValueError(f"look-ahead distance L must be > 0 m, got {L!r}")
-    (tx, ty), (tvx, tvy), (tax, tay) = ref
-    _check_finite("reference", tx, ty, tvx, tvy, tax, tay)
-    fx, fy = force
-    _check_finite("force", fx, fy)
-    wr, wl = state.omega_r, state.omega_l
-    _check_finite("state", state.x, state.y, state.theta_r, state.theta_l, wr, wl)
 
     phi = model.c * (state.theta_r - state.theta_l)
     cp, sp = math.cos(phi), math.sin(phi)

@@ -66,6 +66,12 @@ class RepulsiveParams:
         1.0, 0.0, 100.0, lo_open=True, doc="K at and beyond which the force is exactly 0 [m]"
     )
     """K_infl [m]: the particle exerts no force from |p − q| ≥ margin + influence on."""
+    braking: float = param(
+        0.0, 0.0, 100.0, doc="deceleration assumed by the moving pseudo-distance [m/s^2] (0: off)"
+    )
+    """a_b [m/s²]: with a_b > 0, :func:`repulsive_force_moving` shortens K by the braking
+    distance v_n²/(2 a_b) of the point's approach speed v_n, so the field acts early enough
+    for a robot that cannot stop faster than its deceleration limit (0: the static eq. 16)."""
     max_force: float = param(
         1e4, 0.0, 1e9, lo_open=True, doc="cap of one particle's force magnitude [N]"
     )
@@ -314,3 +320,54 @@ def attractive_potential(
     if dist < params.radius:
         return 0.5 * params.gain / params.radius * dist * dist
     return params.gain * (dist - 0.5 * params.radius)
+
+
+def repulsive_force_moving(
+    px: float,
+    py: float,
+    vx: float,
+    vy: float,
+    particles: list[tuple[float, float]],
+    params: RepulsiveParams,
+) -> tuple[float, float]:
+    """Resultant repulsive force [N] on a point at (px, py) [m] moving at (vx, vy) [m/s].
+
+    Eq. (16) with the pseudo-distance K = |p − q| − margin − v_n²/(2 a_b), where v_n > 0 is
+    the speed of approach to particle q and a_b = ``params.braking`` (K is the distance that
+    would be left after braking; receding, K is the plain pseudo-distance). The extra force
+    only ever opposes an approach, so it removes energy: the field stays passive. With
+    ``braking == 0`` this equals :func:`repulsive_force_sum`. The 1 kHz path: plain floats.
+    """
+    c = _constants(params)
+    margin, k_floor, infl = c.margin, c.k_floor, c.influence
+    gain, gain_alpha, neg_alpha, shift = c.gain, c.gain_alpha, c.neg_alpha, c.shift
+    inv_2a = 0.5 / params.braking if params.braking > 0.0 else 0.0
+    reach = c.reach + (vx * vx + vy * vy) * inv_2a
+    reach_sq = reach * reach
+    exp, sqrt = math.exp, math.sqrt
+    fx = fy = 0.0
+    for qx, qy in particles:
+        dx = px - qx
+        dy = py - qy
+        d_sq = dx * dx + dy * dy
+        if d_sq >= reach_sq:
+            continue
+        d = sqrt(d_sq)
+        if d <= 1e-12:
+            fx += c.floor_mag * COINCIDENT_DIRECTION[0]
+            fy += c.floor_mag * COINCIDENT_DIRECTION[1]
+            continue
+        K = d - margin
+        if inv_2a:
+            approach = -(vx * dx + vy * dy) / d
+            if approach > 0.0:
+                K -= approach * approach * inv_2a
+        if K >= infl:
+            continue
+        if K < k_floor:
+            K = k_floor
+        s = ((gain + gain_alpha * K) * exp(neg_alpha * K) / (K * K) - shift) / d
+        if s > 0.0:
+            fx += s * dx
+            fy += s * dy
+    return fx, fy

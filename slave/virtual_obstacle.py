@@ -28,10 +28,8 @@ import dataclasses
 import math
 from typing import NamedTuple
 
-import numpy as np
-
 from common.config import param, validate
-from slave.potential import RepulsiveParams, repulsive_force_sum
+from slave.potential import RepulsiveParams, repulsive_force_moving
 
 Vec2 = tuple[float, float]
 
@@ -55,6 +53,14 @@ class VirtualObstacleParams:
 
     def __post_init__(self) -> None:
         validate(self, "virtual_obstacle.")
+        reach = self.field.margin + self.field.influence
+        if self.follow_distance <= reach:
+            from common.errors import ConfigError
+
+            raise ConfigError(
+                f"virtual_obstacle.follow_distance = {self.follow_distance!r} must exceed the "
+                f"field's reach margin + influence = {reach!r}: following must exert no force"
+            )
 
 
 class VirtualObstacleState(NamedTuple):
@@ -112,11 +118,11 @@ def step(
     else:
         lock = _behind(p0, cp, sp, params.follow_distance)
     follow = _behind(p0, cp, sp, params.follow_distance)
+    if not engaged:  # P_v = P_follow, outside the field's reach by construction
+        return VirtualObstacleOutput(VirtualObstacleState(lock, False), follow, w, (0.0, 0.0))
     pv = (w * follow[0] + (1.0 - w) * lock[0], w * follow[1] + (1.0 - w) * lock[1])
-    f = repulsive_force_sum(p0, np.array([pv]), params.field)
-    return VirtualObstacleOutput(
-        VirtualObstacleState(lock, engaged), pv, w, (float(f[0]), float(f[1]))
-    )
+    f = repulsive_force_moving(p0[0], p0[1], 0.0, 0.0, [pv], params.field)
+    return VirtualObstacleOutput(VirtualObstacleState(lock, engaged), pv, w, f)
 
 
 def _behind(p0: Vec2, cp: float, sp: float, distance: float) -> Vec2:

@@ -1,0 +1,267 @@
+"""One robot in one world, stepped at the control rate: the slave's closed loop, no I/O.
+
+Each 1 ms tick: shape L, integrate the hand target ŷ (leashed to y), take the latest laser
+particles (a scan every 100 ms), sum the obstacle field F_o and the virtual obstacle F_v on
+the look-ahead point, run the look-ahead controller, integrate the plant, and apply
+MobileSim's stall: a pose whose footprint touches an obstacle is not taken, the wheels stop and
+a contact is counted. With ``enable`` false the robot brakes at its deceleration limits and
+ŷ is re-seated on y, so a fresh enable starts without a jump.
+
+The same class runs in the slave daemon (paced by the wall clock) and in the lockstep
+scenario runner (as fast as it goes); only the caller's clock differs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from common.config import param, validate
+from slave import lookahead as la
+from slave import target as tg
+from slave import virtual_obstacle as vo
+from slave.control import ControlParams, brake, control
+from slave.dynamics import DriveModel, PlantState, step
+from slave.laser import Laser, LaserParams
+from slave.perception import PerceptionParams, closest_per_sector
+from slave.potential import (
+    AttractiveParams,
+    RepulsiveParams,
+    attractive_force,
+    repulsive_force_moving,
+)
+from slave.robot import RobotParams
+from slave.world import World
+
+Vec2 = tuple[float, float]
+Pose = tuple[float, float, float]
+
+
+DEFAULT_FIELD = RepulsiveParams(
+    gain=0.3, alpha=5.0, margin=0.25, k_min=0.02, influence=0.6, braking=0.5
+)
+"""The obstacle field on y tuned for the P3-DX in office-sized spaces (see docs/tuning)."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class SimParams:
+    """Everything the slave's closed loop needs (one TOML table per field)."""
+
+    dt: float = param(1e-3, 1e-4, 0.02, doc="control period [s]")
+    clearance_every: int = param(10, 1, 1000, doc="ticks between clearance measurements [1]")
+    robot: RobotParams = dataclasses.field(default_factory=RobotParams)
+    control: ControlParams = dataclasses.field(default_factory=ControlParams)
+    lookahead: la.LookaheadParams = dataclasses.field(default_factory=la.LookaheadParams)
+    target: tg.TargetParams = dataclasses.field(default_factory=tg.TargetParams)
+    laser: LaserParams = dataclasses.field(default_factory=LaserParams)
+    perception: PerceptionParams = dataclasses.field(default_factory=PerceptionParams)
+    repulsive: RepulsiveParams = dataclasses.field(default_factory=lambda: DEFAULT_FIELD)
+    attractive: AttractiveParams = dataclasses.field(default_factory=AttractiveParams)
+    virtual_obstacle: vo.VirtualObstacleParams = dataclasses.field(
+        default_factory=vo.VirtualObstacleParams
+    )
+    use_virtual_obstacle: bool = True
+
+    def __post_init__(self) -> None:
+        validate(self, "sim.")
+
+
+class Command(NamedTuple):
+    """A validated operator command (world frame)."""
+
+    enable: bool
+    L: float
+    """look-ahead distance [m]"""
+    vel: Vec2 = (0.0, 0.0)
+    """ŷ̇ [m/s]"""
+    acc: Vec2 = (0.0, 0.0)
+    """ŷ̈ [m/s²]"""
+
+
+STOP = Command(False, 0.3)
+
+
+class Tick(NamedTuple):
+    """What one tick produced (world frame)."""
+
+    t: float
+    pose: Pose
+    speed: Vec2
+    """(v [m/s], ω [rad/s])"""
+    wheel_speeds: Vec2
+    y: Vec2
+    target: Vec2
+    L: float
+    force_obstacles: Vec2
+    force_virtual: Vec2
+    force_goal: Vec2
+    virtual_obstacle: Vec2
+    locked: bool
+    enabled: bool
+    contact: bool
+    new_scan: bool
+
+
+class SimRobot:
+    """Mutable holder of the loop state; all maths is in the pure modules it calls."""
+
+    def __init__(
+        self,
+        world: World,
+        params: SimParams,
+        start: Pose,
+        seed: int = 0,
+        goal: Vec2 | None = None,
+    ) -> None:
+        self.world = world
+        self.params = params
+        self.model = DriveModel.from_params(params.robot)
+        self.laser = Laser(world, params.laser, params.robot.laser_offset)
+        self.rng = np.random.default_rng(seed)
+        self.goal = goal
+        self.t = 0.0
+        self.ticks = 0
+        self.contacts = 0
+        self.contact_ticks = 0
+        self.min_clearance = math.inf
+        self.last_clearance = math.inf
+        self.scan_ranges = np.full(len(self.laser.angles), params.laser.range_max)
+        self.scan_pose: Pose = start
+        self.particles = np.zeros((0, 2))
+        self.laser_ticks = max(1, round(1.0 / (params.laser.rate * params.dt)))
+        self.reset(start)
+
+    def reset(self, pose: Pose) -> None:
+        """Put the robot at rest at ``pose`` (x [m], y [m], φ [rad])."""
+        if self.world.collides(*pose):
+            from common.errors import TeleopError
+
+            raise TeleopError(
+                f"start pose ({pose[0]:.3f}, {pose[1]:.3f}, {math.degrees(pose[2]):.1f} deg) "
+                f"puts the robot inside an obstacle of {self.world.map.name}; give a free --pose"
+            )
+        self.state = PlantState.at_pose(pose[0], pose[1], pose[2], self.model)
+        self.look = la.initial(0.3, self.params.lookahead)
+        y = self._y()
+        self.target = tg.reset(y)
+        self.vobs = vo.initial((pose[0], pose[1]), pose[2], self.params.virtual_obstacle)
+        self._scan()
+
+    def _y(self) -> Vec2:
+        phi = self.state.heading(self.model)
+        L = self.look.L
+        return self.state.x + L * math.cos(phi), self.state.y + L * math.sin(phi)
+
+    def pose(self) -> Pose:
+        phi = self.state.heading(self.model)
+        return self.state.x, self.state.y, math.atan2(math.sin(phi), math.cos(phi))
+
+    def _scan(self) -> None:
+        x, y, phi = self.pose()
+        self.scan_ranges = self.laser.scan(x, y, phi, self.rng)
+        self.scan_pose = (x, y, phi)
+        sx, sy, sphi = self.laser.sensor_pose(x, y, phi)
+        self.particles = closest_per_sector(
+            self.scan_ranges,
+            self.laser.angles,
+            self.params.laser.range_max,
+            (sx, sy, sphi),
+            self.params.perception.sectors,
+            range_min=self.params.perception.range_min,
+        ).positions
+        self.particle_list = [(float(a), float(b)) for a, b in self.particles.tolist()]
+
+    def step(self, cmd: Command) -> Tick:
+        """Advance one control period under ``cmd``."""
+        p = self.params
+        dt = p.dt
+        model = self.model
+        state = self.state
+        phi = model.c * (state.theta_r - state.theta_l)
+        cp, sp = math.cos(phi), math.sin(phi)
+        wr, wl = state.omega_r, state.omega_l
+        v = 0.5 * model.r * (wr + wl)
+        w = model.c * (wr - wl)
+        p0 = (state.x, state.y)
+
+        new_scan = self.ticks % self.laser_ticks == 0 and self.ticks > 0
+        if new_scan:
+            self._scan()
+
+        if cmd.enable:
+            self.look = look = la.plan(self.look, cmd.L, p.lookahead, dt)
+            y = (state.x + look.L * cp, state.y + look.L * sp)
+            self.target = tg.step(self.target, cmd.vel, cmd.acc, y, p.target, dt)
+            vel_cmd = cmd.vel
+        else:
+            self.look = look = la.plan(self.look, self.look.L, p.lookahead, dt)
+            y = (state.x + look.L * cp, state.y + look.L * sp)
+            self.target = tg.reset(y)
+            vel_cmd = (0.0, 0.0)
+
+        L = look.L
+        ydx = (v + look.L_dot) * cp - L * w * sp
+        ydy = (v + look.L_dot) * sp + L * w * cp
+        fo = repulsive_force_moving(y[0], y[1], ydx, ydy, self.particle_list, p.repulsive)
+        if p.use_virtual_obstacle:
+            out_v = vo.step(self.vobs, p0, phi, v, vel_cmd, p.virtual_obstacle)
+            self.vobs = out_v.state
+            fv, pv = out_v.force, out_v.position
+        else:
+            fv, pv = (0.0, 0.0), p0
+        if self.goal is not None:
+            f_g = attractive_force(y, self.goal, p.attractive)
+            fg = (float(f_g[0]), float(f_g[1]))
+        else:
+            fg = (0.0, 0.0)
+
+        if cmd.enable:
+            force = (fo[0] + fv[0] + fg[0], fo[1] + fv[1] + fg[1])
+            tau = control(state, self.target.ref, look, force, model, p.robot, p.control, dt).tau
+        else:
+            tau = brake(state, model, p.robot, dt)
+
+        nxt = step(state, tau, model, dt)
+        nphi = model.c * (nxt.theta_r - nxt.theta_l)
+        contact = self.world.collides(nxt.x, nxt.y, nphi)
+        if contact:
+            # MobileSim's stall: the pose is not taken and the wheels stop.
+            if not self._was_contact:
+                self.contacts += 1
+            self.contact_ticks += 1
+            nxt = PlantState(state.x, state.y, state.theta_r, state.theta_l, 0.0, 0.0)
+            nphi = phi
+        self._was_contact = contact
+        self.state = nxt
+        self.look = look = la.advance(look, p.lookahead, dt)
+        self.ticks += 1
+        self.t = self.ticks * dt
+        heading = math.atan2(math.sin(nphi), math.cos(nphi))
+        if self.ticks % p.clearance_every == 0 or contact:
+            self.last_clearance = 0.0 if contact else self.world.clearance(nxt.x, nxt.y, heading)
+            if self.last_clearance < self.min_clearance:
+                self.min_clearance = self.last_clearance
+
+        nwr, nwl = nxt.omega_r, nxt.omega_l
+        return Tick(
+            self.t,
+            (nxt.x, nxt.y, heading),
+            (0.5 * model.r * (nwr + nwl), model.c * (nwr - nwl)),
+            (nwr, nwl),
+            (nxt.x + look.L * math.cos(nphi), nxt.y + look.L * math.sin(nphi)),
+            self.target.ref.pos,
+            look.L,
+            fo,
+            fv,
+            fg,
+            pv,
+            self.vobs.engaged,
+            cmd.enable,
+            contact,
+            new_scan,
+        )
+
+    _was_contact: bool = False
