@@ -1,47 +1,113 @@
-"""Headless demo: the robot's look-ahead point tracks a figure eight; prints what it did."""
+"""The demo: a real slave and a real master on this machine, talking over Zenoh on loopback.
+
+Starts ``teleop slave`` (simulated P3-DX in the shipped office map) and ``teleop master``
+(simulated PHANTOM Omni held by a scripted operator), watches the robot's state over Zenoh and
+prints what it does; ends when the operator script ends (or on Ctrl-C), then stops both
+processes and prints a summary. Nothing outside 127.0.0.1 is used.
+"""
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
 
-from slave import lookahead as la
-from slave.control import ControlParams, Reference, control
-from slave.dynamics import DriveModel, PlantState, step
-from slave.robot import RobotParams
+import zenoh
+
+from common import codec
+from common.keys import Keys
+from common.messages import State
+from common.zenoh_config import make_config
+
+DEMO_POSE = "5.5,1.5,90"  # office.map: the open room between x = 3.2 and 7.9 m, facing +Y
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--duration", type=float, default=30.0, help="simulated seconds (30)")
+    parser.add_argument("--world", default="office", help="shipped world or .map (office)")
+    parser.add_argument("--pose", default=DEMO_POSE, help=f"start pose X,Y,DEG ({DEMO_POSE})")
+    parser.add_argument("--script", default="demo", help="operator script (shipped demo)")
+    parser.add_argument("--port", type=int, default=7447, help="loopback port (7447)")
 
 
 def run(args: argparse.Namespace) -> int:
-    robot = RobotParams()
-    model = DriveModel.from_params(robot)
-    params = ControlParams()
-    lp = la.LookaheadParams()
-    dt = 1e-3
-    state = PlantState.at_pose(0.0, -0.3, 0.0, model)
-    look = la.initial(0.3, lp)
-    path = 0.0
-    print("t [s]   x [m]   y [m]  heading [deg]  v [m/s]  tracking error [mm]")
-    for i in range(round(args.duration / dt) + 1):
-        t = i * dt
-        s, c = math.sin(0.2 * t), math.cos(0.2 * t)
-        s2, c2 = math.sin(0.4 * t), math.cos(0.4 * t)
-        ref = Reference((s, 0.5 * s2), (0.2 * c, 0.2 * c2), (-0.04 * s, -0.08 * s2))
-        look = la.plan(look, 0.3, lp, dt)
-        out = control(state, ref, look, (0.0, 0.0), model, robot, params, dt)
-        if i % 2000 == 0:
-            v, _ = state.speed(model)
-            err = math.hypot(out.y[0] - ref.pos[0], out.y[1] - ref.pos[1])
-            print(
-                f"{t:5.1f} {state.x:7.3f} {state.y:7.3f} "
-                f"{math.degrees(state.heading(model)):10.1f} {v:8.3f} {1000 * err:12.2f}"
+    endpoint = f"tcp/127.0.0.1:{args.port}"
+    base = [sys.executable, "-m", "common.cli"]
+    slave = subprocess.Popen(
+        [*base, "slave", "--world", args.world, "--pose", args.pose, "--listen", endpoint]
+    )
+    print(f"demo: slave  pid {slave.pid}: teleop slave --world {args.world} --listen {endpoint}")
+    states: list[State] = []
+    done = threading.Event()
+
+    def on_state(sample: zenoh.Sample) -> None:
+        states.append(codec.decode_state(sample.payload.to_bytes()))
+
+    master: subprocess.Popen[bytes] | None = None
+    interrupted = False
+    with zenoh.open(make_config("peer", listen=[], connect=[endpoint])) as session:
+        sub = session.declare_subscriber(Keys().state, on_state)
+        try:
+            deadline = time.monotonic() + 20.0
+            while not states and time.monotonic() < deadline and slave.poll() is None:
+                time.sleep(0.05)
+            if not states:
+                print("demo: the slave did not come up; see its log above", file=sys.stderr)
+                return 1
+            master = subprocess.Popen(
+                [
+                    *base,
+                    "master",
+                    "--device",
+                    "sim",
+                    "--script",
+                    args.script,
+                    "--connect",
+                    endpoint,
+                    "--log-level",
+                    "warning",
+                ]
             )
-        nxt = step(state, out.tau, model, dt)
-        path += math.hypot(nxt.x - state.x, nxt.y - state.y)
-        state = nxt
-        look = la.advance(look, lp, dt)
-    print(f"path length {path:.2f} m in {args.duration:.0f} s")
-    return 0
+            print(
+                f"demo: master pid {master.pid}: teleop master --device sim "
+                f"--script {args.script} --connect {endpoint}"
+            )
+            print("demo: press Ctrl-C to stop both")
+            print("   t [s]   x [m]   y [m]  heading  v [m/s]  |F| [N]  mode")
+            t0 = time.monotonic()
+            while master.poll() is None and not done.is_set():
+                time.sleep(1.0)
+                if states:
+                    s = states[-1]
+                    print(
+                        f"  {time.monotonic() - t0:6.1f} {s.pose[0]:7.2f} {s.pose[1]:7.2f} "
+                        f"{math.degrees(s.pose[2]):7.1f} {s.speed[0]:8.2f} "
+                        f"{math.hypot(*s.force):8.2f}  {s.mode}"
+                    )
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            sub.undeclare()
+            for proc in (master, slave):
+                if proc is not None and proc.poll() is None:
+                    os.kill(proc.pid, signal.SIGTERM)
+            for proc in (master, slave):
+                if proc is not None:
+                    try:
+                        proc.wait(timeout=5)
+                    except subprocess.TimeoutExpired:
+                        os.kill(proc.pid, signal.SIGKILL)
+    if states:
+        path = sum(math.dist(a.pose[:2], b.pose[:2]) for a, b in itertools.pairwise(states))
+        last = states[-1]
+        print(
+            f"demo: the robot drove {path:.2f} m, ended at ({last.pose[0]:.2f}, "
+            f"{last.pose[1]:.2f}), contacts {last.contacts}, "
+            f"min clearance {last.min_clearance:.2f} m"
+        )
+    return 130 if interrupted else 0

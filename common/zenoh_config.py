@@ -17,7 +17,7 @@ from typing import Any, Final
 
 import zenoh
 
-from common.errors import ConfigError
+from common.errors import ConfigError, TeleopError
 
 DEFAULT_PORT: Final = 7447
 DEFAULT_ENDPOINT: Final = f"tcp/127.0.0.1:{DEFAULT_PORT}"
@@ -135,3 +135,22 @@ def master_config(
     if connect is None and file is None:
         connect = (DEFAULT_ENDPOINT,)
     return make_config(None if file is not None else "peer", connect=connect, file=file)
+
+
+_SOURCE_LOCATION = re.compile(r"\s*at \S+\.rs:\d+\.?")
+
+
+def zenoh_reason(exc: BaseException) -> str:
+    """The text of a zenoh error without the Rust source locations it carries."""
+    return _SOURCE_LOCATION.sub("", str(exc)).strip()
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open`` with a clear error (a client whose router is down fails here at once)."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise TeleopError(
+            f"cannot open the Zenoh session: {zenoh_reason(exc)}; check --connect/--listen "
+            f"and that the router or peer is running"
+        ) from None

@@ -1,0 +1,325 @@
+"""The slave daemon: one robot in one world, on Zenoh, at a fixed rate.
+
+Threads: Zenoh's callback threads decode and validate incoming commands (rejects are
+counted there, so a flood of garbage costs the loop nothing) and queue the valid ones; the
+main thread runs the 1 kHz loop: drain the queue through the :class:`Supervisor`, step the
+:class:`SimRobot`, publish ``feedback`` every tick, ``state`` at 50 Hz and ``scan`` at the
+laser rate. Latest command wins: the queue is drained completely every tick.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from types import FrameType
+
+import zenoh
+
+from common import SCHEMA_VERSION, __version__, codec
+from common.config import param, validate
+from common.errors import ProtocolError
+from common.keys import Keys
+from common.link import Link, ShimParams
+from common.messages import Cmd, Feedback, Info, Scan, State
+from common.rate import RateLoop
+from common.rejects import RejectCounter
+from common.zenoh_config import open_session
+from slave.sim import Command, SimParams, SimRobot, Tick
+from slave.supervisor import SafetyParams, Supervisor
+from slave.world import World
+
+log = logging.getLogger("slave")
+
+MAX_QUEUED_CMDS = 256
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class SlaveConfig:
+    """Everything ``teleop slave --config FILE`` can set (one TOML table per field)."""
+
+    state_rate: float = param(50.0, 1.0, 500.0, doc="state publication rate [Hz]")
+    log_every: float = param(1.0, 0.1, 3600.0, doc="status log line period [s]")
+    sim: SimParams = dataclasses.field(default_factory=SimParams)
+    safety: SafetyParams = dataclasses.field(default_factory=SafetyParams)
+    shim: ShimParams = dataclasses.field(default_factory=ShimParams)
+
+    def __post_init__(self) -> None:
+        validate(self, "")
+
+
+class SlaveNode:
+    """Wires a SimRobot to Zenoh. Construct, then :meth:`run` until ``stop`` is set."""
+
+    def __init__(
+        self,
+        config: SlaveConfig,
+        world: World,
+        start: tuple[float, float, float],
+        zenoh_config: zenoh.Config,
+        robot_id: str = "p3dx",
+        seed: int = 0,
+    ) -> None:
+        self.config = config
+        self.keys = Keys(robot_id)
+        self.robot = SimRobot(world, config.sim, start, seed=seed)
+        self.supervisor = Supervisor(config.safety)
+        self.rejects = RejectCounter("cmd")
+        self.zenoh_config = zenoh_config
+        self.queue: collections.deque[tuple[Cmd, float]] = collections.deque(maxlen=MAX_QUEUED_CMDS)
+        self.tokens: collections.deque[tuple[str, bool]] = collections.deque()
+        self.loop = RateLoop(config.sim.dt)
+        self.seq = {"feedback": 0, "state": 0, "scan": 0}
+        self.last_tick: Tick | None = None
+        self.mode = "idle"
+        self.last_reason = ""
+        self.scan_stamp = time.monotonic()
+
+    # --- Zenoh callbacks (other threads) ---------------------------------------------------
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic()
+        payload = sample.payload
+        if len(payload) > codec.MAX_BYTES[Cmd]:
+            self.rejects.count("too_large", f"{len(payload)} B", now)
+            return
+        try:
+            cmd = codec.decode_cmd(payload.to_bytes())
+        except ProtocolError as exc:
+            self.rejects.reject(exc, now)
+            return
+        self.queue.append((cmd, now))
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        session = self.keys.session_of(str(sample.key_expr))
+        if session is not None:
+            self.tokens.append((session, sample.kind == zenoh.SampleKind.PUT))
+
+    def _on_info(self, query: zenoh.Query) -> None:
+        p = self.config.sim
+        info = Info(
+            seq=0,
+            stamp=time.monotonic(),
+            robot=self.keys.robot,
+            world=self.robot.world.map.name,
+            robot_params={
+                f.name: float(getattr(p.robot, f.name)) for f in dataclasses.fields(p.robot)
+            },
+            rates={
+                "control_hz": 1.0 / p.dt,
+                "state_hz": self.config.state_rate,
+                "scan_hz": p.laser.rate,
+                "loop_hz": self.loop.rate_hz,
+            },
+            software=__version__,
+            schema=SCHEMA_VERSION,
+            rejects=self.rejects.snapshot(),
+        )
+        with query:
+            query.reply(self.keys.info, codec.encode(info))
+
+    # --- loop ------------------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> int:
+        """Run until ``stop`` is set; returns the process exit code."""
+        sys.setswitchinterval(0.0005)  # let Zenoh's callback threads in between ticks
+        cfg = self.config
+        with open_session(self.zenoh_config) as session:
+            token = session.liveliness().declare_token(self.keys.alive_slave)
+            link = Link(cfg.shim.make())
+            fb = session.declare_publisher(self.keys.feedback, express=True)
+            st = session.declare_publisher(self.keys.state)
+            sc = session.declare_publisher(self.keys.scan)
+            subs = [
+                session.declare_subscriber(self.keys.cmd, self._on_cmd),
+                session.liveliness().declare_subscriber(
+                    self.keys.alive_master_all, self._on_token, history=True
+                ),
+            ]
+            queryable = session.declare_queryable(self.keys.info, self._on_info)
+            log.info(
+                "slave %s up in %s at (%.2f, %.2f, %.1f deg); keys %s/*",
+                self.keys.robot,
+                self.robot.world.map.name,
+                *self.robot.pose()[:2],
+                math.degrees(self.robot.pose()[2]),
+                self.keys.prefix,
+            )
+            try:
+                self._loop(stop, link, fb, st, sc)
+            finally:
+                self._shutdown(fb, st)
+                queryable.undeclare()
+                for sub in subs:
+                    sub.undeclare()
+                token.undeclare()
+        log.info("slave stopped cleanly")
+        return 0
+
+    def _loop(
+        self,
+        stop: threading.Event,
+        link: Link,
+        fb: zenoh.Publisher,
+        st: zenoh.Publisher,
+        sc: zenoh.Publisher,
+    ) -> None:
+        cfg = self.config
+        state_every = max(1, round(1.0 / (cfg.state_rate * cfg.sim.dt)))
+        log_every = max(1, round(cfg.log_every / cfg.sim.dt))
+        sup = self.supervisor
+        while not stop.is_set():
+            self.loop.wait()
+            now = time.monotonic()
+            while self.tokens:
+                sup.token(*self.tokens.popleft())
+            while self.queue:
+                cmd, rx = self.queue.popleft()
+                reason = sup.offer(cmd, rx)
+                if reason is not None:
+                    self.rejects.count(reason, f"session {cmd.session} seq {cmd.seq}", now)
+            decision = sup.decide(now)
+            c = decision.cmd
+            command = (
+                Command(True, c.L, c.vel, c.acc)
+                if decision.drive and c is not None
+                else Command(False, c.L if c is not None else 0.3)
+            )
+            tick = self.robot.step(command)
+            self.last_tick = tick
+            self._update_mode(decision.drive, decision.stop_reason, tick)
+            if tick.new_scan:
+                self.scan_stamp = now
+                link.put(sc, codec.encode(self._scan_msg(now)), now)
+            link.put(fb, codec.encode(self._feedback_msg(now, tick, c)), now)
+            if self.robot.ticks % state_every == 0:
+                link.put(st, codec.encode(self._state_msg(now, tick, decision.controller)), now)
+            link.pump(now)
+            if self.robot.ticks % log_every == 0:
+                self._log_status(tick)
+
+    def _update_mode(self, drive: bool, reason: str, tick: Tick) -> None:
+        moving = abs(tick.speed[0]) > 1e-3 or abs(tick.speed[1]) > 1e-3
+        mode = "driving" if drive else ("stopping" if moving else "stopped")
+        if not drive and reason in ("no_master", "no_master_token") and not moving:
+            mode = "idle"
+        if reason != self.last_reason and reason:
+            log.info("robot stopping: %s", reason)
+        self.last_reason = reason
+        self.mode = mode
+
+    def _feedback_msg(self, now: float, tick: Tick, c: Cmd | None) -> Feedback:
+        self.seq["feedback"] += 1
+        fo, fv = tick.force_obstacles, tick.force_virtual
+        return Feedback(
+            seq=self.seq["feedback"],
+            stamp=now,
+            cmd_seq=c.seq if c is not None else -1,
+            cmd_stamp=c.stamp if c is not None else 0.0,
+            force=(fo[0] + fv[0], fo[1] + fv[1]) if tick.enabled else (0.0, 0.0),
+            force_obstacles=fo,
+            force_virtual=fv,
+        )
+
+    def _state_msg(self, now: float, tick: Tick, controller: str) -> State:
+        self.seq["state"] += 1
+        r = self.robot
+        fo, fv = tick.force_obstacles, tick.force_virtual
+        return State(
+            seq=self.seq["state"],
+            stamp=now,
+            pose=tick.pose,
+            wheel_speeds=tick.wheel_speeds,
+            speed=tick.speed,
+            ref_point=tick.y,
+            target=tick.target,
+            L=tick.L,
+            mode=self.mode,
+            stop_reason=self.last_reason,
+            contacts=r.contacts,
+            min_clearance=min(r.min_clearance, 1e3),
+            virtual_obstacle=tick.virtual_obstacle,
+            locked=tick.locked,
+            force=(fo[0] + fv[0], fo[1] + fv[1]),
+            controller=controller,
+            rejects=self.rejects.snapshot(),
+            overruns=self.loop.overruns,
+            loop_hz=self.loop.rate_hz,
+        )
+
+    def _scan_msg(self, now: float) -> Scan:
+        self.seq["scan"] += 1
+        r = self.robot
+        lp = self.config.sim.laser
+        angles = r.laser.angles
+        return Scan(
+            seq=self.seq["scan"],
+            stamp=now,
+            angle_min=float(angles[0]),
+            angle_increment=float(angles[1] - angles[0]),
+            range_max=lp.range_max,
+            ranges=tuple(float(x) for x in r.scan_ranges.tolist()),
+            pose=r.scan_pose,
+            particles=tuple((float(p[0]), float(p[1])) for p in r.particles.tolist()),
+        )
+
+    def _log_status(self, tick: Tick) -> None:
+        log.info(
+            "loop %.0f Hz, %d overruns | mode %s%s | v %.2f m/s | |F| %.2f N | "
+            "contacts %d | clearance %.2f m | rejects %s",
+            self.loop.rate_hz,
+            self.loop.overruns,
+            self.mode,
+            f" ({self.last_reason})" if self.last_reason else "",
+            tick.speed[0],
+            math.hypot(
+                tick.force_obstacles[0] + tick.force_virtual[0],
+                tick.force_obstacles[1] + tick.force_virtual[1],
+            ),
+            self.robot.contacts,
+            self.robot.last_clearance,
+            self.rejects.snapshot() or "none",
+        )
+
+    def _shutdown(self, fb: zenoh.Publisher, st: zenoh.Publisher) -> None:
+        """Command zero: brake the robot for the last ticks and tell the master force 0."""
+        now = time.monotonic()
+        tick = self.robot.step(Command(False, 0.3))
+        zero = Feedback(
+            seq=self.seq["feedback"] + 1,
+            stamp=now,
+            cmd_seq=-1,
+            cmd_stamp=0.0,
+            force=(0.0, 0.0),
+            force_obstacles=(0.0, 0.0),
+            force_virtual=(0.0, 0.0),
+        )
+        fb.put(codec.encode(zero))
+        self.mode = "stopped"
+        self.last_reason = "shutdown"
+        st.put(codec.encode(self._state_msg(now, tick, "")))
+
+
+def install_signal_handlers(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop``: the loop ends, the robot is commanded to zero, exit 0."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        log.info("signal %d: stopping", signum)
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def world_path(name: str) -> Path:
+    """A shipped world by name ("office") or a path to a .map file."""
+    from slave.mapfile import shipped_maps
+
+    maps = shipped_maps()
+    if name in maps:
+        return maps[name]
+    return Path(name)

@@ -1,0 +1,139 @@
+"""Real processes on loopback: start `teleop slave` / `teleop master`, observe over Zenoh."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from common import codec
+from common.keys import Keys
+from common.messages import Feedback, State
+from common.zenoh_config import make_config
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Proc:
+    """A `teleop` subprocess we started; only ever signalled by its own PID."""
+
+    def __init__(self, args: list[str], log: Path) -> None:
+        self.args = args
+        self.log_path = log
+        self._log = log.open("w")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.p = subprocess.Popen(
+            [sys.executable, "-m", "common.cli", *args],
+            cwd=ROOT,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+
+    def signal(self, sig: int) -> None:
+        if self.p.poll() is None:
+            os.kill(self.p.pid, sig)
+
+    def wait(self, timeout: float) -> int:
+        return self.p.wait(timeout=timeout)
+
+    def stop(self) -> None:
+        if self.p.poll() is None:
+            self.signal(signal.SIGTERM)
+            try:
+                self.p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.signal(signal.SIGKILL)
+                self.p.wait(timeout=5)
+        self._log.close()
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text()
+
+
+class Observer:
+    """A Zenoh session of the test that records state and feedback of one robot."""
+
+    def __init__(self, endpoint: str, robot: str = "p3dx") -> None:
+        self.keys = Keys(robot)
+        self.session = zenoh.open(make_config("peer", listen=[], connect=[endpoint]))
+        self.states: list[tuple[float, State]] = []
+        self.feedback: list[tuple[float, Feedback]] = []
+        self.cond = threading.Condition()
+        self.subs = [
+            self.session.declare_subscriber(self.keys.state, self._on_state),
+            self.session.declare_subscriber(self.keys.feedback, self._on_feedback),
+        ]
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        st = codec.decode_state(sample.payload.to_bytes())
+        with self.cond:
+            self.states.append((time.monotonic(), st))
+            self.cond.notify_all()
+
+    def _on_feedback(self, sample: zenoh.Sample) -> None:
+        fb = codec.decode_feedback(sample.payload.to_bytes())
+        with self.cond:
+            self.feedback.append((time.monotonic(), fb))
+            self.cond.notify_all()
+
+    def wait_for(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+        """Wait until ``pred()`` holds (checked whenever a message arrives)."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while not pred():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+                self.cond.wait(min(left, 0.1))
+
+    def last_state(self) -> State:
+        with self.cond:
+            return self.states[-1][1]
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Callable[..., Proc]]:
+    started: list[Proc] = []
+
+    def start(*args: str, name: str = "proc") -> Proc:
+        p = Proc(list(args), tmp_path / f"{name}-{len(started)}.log")
+        started.append(p)
+        return p
+
+    yield start
+    for p in started:
+        p.stop()
+
+
+@pytest.fixture
+def observer(endpoint: str) -> Iterator[Observer]:
+    obs = Observer(endpoint)
+    yield obs
+    obs.close()

@@ -1,0 +1,232 @@
+"""Master and slave as real processes over Zenoh on loopback (issue: daemons)."""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+import time
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+import zenoh
+
+from common.keys import Keys
+from tests.integration.conftest import Observer
+
+pytestmark = pytest.mark.integration
+
+DECEL = 0.6  # m/s², p3dx
+FACING_WALL = "5.5,7.5,90"  # office.map: facing +Y, the hallway wall at y ≈ 9.8 m
+OPEN_ROOM = "5.5,1.5,90"  # office.map: 8 m of open room ahead (+Y)
+
+
+def script(tmp_path: Path, name: str, segments: list[tuple[float, float, float, bool]]) -> Path:
+    text = "novice = false\nseed = 1\n"
+    for duration, x, y, deadman in segments:
+        text += (
+            f"\n[[segments]]\nduration = {duration}\nx = {x}\ny = {y}\n"
+            f"deadman = {'true' if deadman else 'false'}\n"
+        )
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def start_slave(procs, endpoint: str, pose: str, *extra: str):
+    return procs(
+        "slave", "--world", "office", "--pose", pose, "--listen", endpoint, *extra, name="slave"
+    )
+
+
+def start_master(procs, endpoint: str, script_path: Path | str, *extra: str):
+    return procs(
+        "master",
+        "--device",
+        "sim",
+        "--script",
+        str(script_path),
+        "--connect",
+        endpoint,
+        *extra,
+        name="master",
+    )
+
+
+def test_push_toward_a_wall_forces_point_away_and_robot_stops_short(
+    procs, endpoint: str, observer: Observer
+) -> None:
+    start_slave(procs, endpoint, FACING_WALL)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    master = start_master(procs, endpoint, "push_wall")
+    assert master.wait(timeout=40) == 0, master.output()
+    states = [s for _, s in observer.states]
+    assert max(s.speed[0] for s in states) > 0.3  # it really drove at the wall
+    assert states[-1].contacts == 0
+    assert max(s.pose[1] for s in states) < 9.8 - 0.21 - 0.05  # front stopped short
+    pushing = [f for _, f in observer.feedback if f.force != (0.0, 0.0)]
+    assert pushing, "no force reached the master"
+    fy = np.array([f.force[1] for f in pushing])
+    assert fy.min() < -1.0  # a clear push back, away from the wall (−Y)
+    assert np.mean(fy[fy != 0.0] < 0.0) > 0.9
+
+
+def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
+    procs, endpoint: str, observer: Observer, tmp_path: Path
+) -> None:
+    start_slave(procs, endpoint, OPEN_ROOM)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    drive = script(tmp_path, "drive", [(0.3, 0, 0, False), (30.0, 0.0, 0.6, True)])
+    master = start_master(procs, endpoint, drive)
+    observer.wait_for(lambda: observer.last_state().speed[0] >= 0.4, 20, "v ≥ 0.4 m/s")
+    v = observer.last_state().speed[0]
+    master.signal(signal.SIGKILL)
+    killed = time.monotonic()
+    observer.wait_for(
+        lambda: observer.states[-1][0] > killed and observer.last_state().speed[0] < 1e-3,
+        5,
+        "robot stopped",
+    )
+    stopped = next(t for t, s in observer.states if t > killed and s.speed[0] < 1e-3)
+    # 100 ms watchdog (or the token DELETE, sooner) + braking at the decel limit, +10 %,
+    # plus the 20 ms state period with which we see it
+    assert stopped - killed <= 1.1 * (0.1 + v / DECEL) + 0.02
+    assert observer.last_state().contacts == 0
+    held = script(tmp_path, "held", [(4.0, 0.0, 0.8, True)])  # deadman held from the start
+    start_master(procs, endpoint, held)
+    t0 = time.monotonic()
+    observer.wait_for(lambda: time.monotonic() - t0 > 3.0, 10, "3 s")
+    late = [s for t, s in observer.states if t > t0 + 0.5]
+    assert late and max(s.speed[0] for s in late) < 1e-3
+
+
+def test_deadman_release_while_deflected_stops_and_stays_stopped(
+    procs, endpoint: str, observer: Observer, tmp_path: Path
+) -> None:
+    start_slave(procs, endpoint, OPEN_ROOM)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    path = script(
+        tmp_path, "release", [(0.3, 0, 0, False), (3.0, 0.0, 0.7, True), (3.0, 0.0, 0.7, False)]
+    )
+    master = start_master(procs, endpoint, path)
+    observer.wait_for(lambda: observer.last_state().speed[0] > 0.2, 20, "driving")
+    assert master.wait(timeout=30) == 0
+    last = observer.last_state()
+    assert last.speed[0] < 1e-3 and last.mode in ("stopped", "idle")
+    # and it stayed stopped through the last second of the deflected, released segment
+    end = observer.states[-1][0]
+    tail = [s for t, s in observer.states if end - 1.5 < t < end - 0.5]
+    assert tail and all(s.speed[0] < 1e-3 for s in tail)
+
+
+def malformed(rng: np.random.Generator, i: int) -> bytes:
+    good = {
+        "v": 1,
+        "seq": i,
+        "stamp": 1.0,
+        "session": "attacker",
+        "enable": True,
+        "L": 0.3,
+        "vel": [0.5, 0.0],
+        "acc": [0.0, 0.0],
+    }
+    kind = i % 9
+    if kind == 0:
+        return rng.bytes(int(rng.integers(1, 200)))
+    if kind == 1:
+        return msgpack.packb(good)[: int(rng.integers(1, 20))]
+    if kind == 2:
+        return msgpack.packb({**good, "v": 2})
+    if kind == 3:
+        return msgpack.packb({**good, "L": math.nan})
+    if kind == 4:
+        return msgpack.packb({**good, "vel": [math.inf, 0.0]})
+    if kind == 5:
+        return msgpack.packb({**good, "enable": "yes"})
+    if kind == 6:
+        return msgpack.packb({**good, "vel": list(range(5000))})
+    if kind == 7:
+        return msgpack.packb({**good, "extra": 1})
+    bad = dict(good)
+    del bad["acc"]
+    return msgpack.packb(bad)
+
+
+def test_10000_malformed_commands_are_counted_and_change_nothing(
+    procs, endpoint: str, observer: Observer
+) -> None:
+    start_slave(procs, endpoint, OPEN_ROOM)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    before = observer.last_state()
+    rng = np.random.default_rng(0)
+    pub = observer.session.declare_publisher(
+        Keys().cmd, congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    n = 10_000
+    for i in range(n):
+        pub.put(malformed(rng, i))
+        if i % 50 == 49:
+            time.sleep(0.005)  # pacing, ~10 kHz: a flood, not a transport overflow
+    pub.undeclare()
+    observer.wait_for(
+        lambda: sum(observer.last_state().rejects.values()) >= n, 20, "all rejects counted"
+    )
+    after = observer.last_state()
+    assert sum(after.rejects.values()) == n
+    assert set(after.rejects) <= {
+        "not_msgpack",
+        "bad_version",
+        "not_finite",
+        "bad_type",
+        "too_large",
+        "extra_key",
+        "missing_key",
+        "bad_length",
+        "out_of_range",
+        "not_a_map",
+    }
+    assert math.dist(after.pose[:2], before.pose[:2]) < 1e-6
+    assert after.speed == (0.0, 0.0)
+    ticks = (observer.states[-1][0] - observer.states[0][0]) * 1000.0
+    overruns = after.overruns - before.overruns
+    print(f"overruns during the flood: {overruns} of ~{ticks:.0f} ticks")
+    assert overruns <= 0.05 * ticks + 50  # budget: 5 % of the ticks
+
+
+def rtt_summary(text: str) -> tuple[float, float, int]:
+    m = re.search(r"summary: RTT p50 ([\d.]+) ms p99 ([\d.]+) ms over (\d+) samples", text)
+    assert m, text[-2000:]
+    return float(m.group(1)), float(m.group(2)), int(m.group(3))
+
+
+def test_delay_shim_50ms_each_way_shows_in_the_measured_rtt(
+    procs, endpoint: str, observer: Observer, tmp_path: Path
+) -> None:
+    start_slave(procs, endpoint, OPEN_ROOM, "--delay-ms", "50")
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    path = script(tmp_path, "still", [(0.3, 0, 0, False), (3.0, 0.0, 0.0, True)])
+    master = start_master(procs, endpoint, path, "--delay-ms", "50")
+    assert master.wait(timeout=30) == 0
+    p50, p99, n = rtt_summary(master.output())
+    print(f"RTT with 50 ms each way: p50 {p50:.2f} ms, p99 {p99:.2f} ms, {n} samples")
+    expected = 100.0 + 2.0  # both delays + one 1 ms loop period on each side
+    assert abs(p50 - expected) <= 0.1 * expected
+    assert n > 1000
+
+
+def test_sigterm_to_both_exits_0_within_2_s(
+    procs, endpoint: str, observer: Observer, tmp_path: Path
+) -> None:
+    slave = start_slave(procs, endpoint, OPEN_ROOM)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    path = script(tmp_path, "long", [(0.3, 0, 0, False), (60.0, 0.0, 0.5, True)])
+    master = start_master(procs, endpoint, path)
+    observer.wait_for(lambda: observer.last_state().speed[0] > 0.1, 20, "driving")
+    for proc in (master, slave):
+        t0 = time.monotonic()
+        proc.signal(signal.SIGTERM)
+        assert proc.wait(timeout=5) == 0, proc.output()[-2000:]
+        assert time.monotonic() - t0 <= 2.0
+    assert "stopped cleanly" in slave.output()
