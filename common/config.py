@@ -148,7 +148,17 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str = "") -> T:
             kwargs[name] = from_mapping(tp, value, f"{key}.")
         else:
             kwargs[name] = _coerce(tp, value, key)
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        # Validation inside the constructor names the field with its own short prefix;
+        # restate it with the full dotted path of the file so the line can be found.
+        msg = str(exc)
+        token = msg.split(" ", 1)[0]
+        leaf = token.rsplit(".", 1)[-1]
+        if leaf in names and token != f"{where}{leaf}":
+            raise ConfigError(f"{where}{leaf}{msg[len(token) :]}") from exc
+        raise
 
 
 def load(path: str | Path, cls: type[T]) -> T:
@@ -186,3 +196,42 @@ def _find_key_line(text: str, dotted: str) -> int | None:
 def with_overrides(obj: T, **changes: Any) -> T:
     """A copy of frozen dataclass ``obj`` with ``changes`` applied (and validated again)."""
     return dataclasses.replace(obj, **changes)  # type: ignore[type-var]
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def to_toml(obj: Any, table: str = "") -> str:
+    """A TOML document of dataclass ``obj`` (every field, its range and doc as comments).
+
+    ``load(path, type(obj))`` reads it back to an equal object; ``teleop slave --print-config``
+    uses it to show every parameter with its default.
+    """
+    lines: list[str] = []
+    nested: list[tuple[str, Any]] = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            nested.append((f.name, value))
+            continue
+        if value is None:
+            continue
+        note = f.metadata.get("doc", "")
+        rng = f.metadata.get("range")
+        comment = "  # " + "; ".join(x for x in (note, f"allowed {rng}" if rng else "") if x)
+        lines.append(f"{f.name} = {_toml_value(value)}{comment if comment.strip(' #') else ''}")
+    out = "\n".join(lines)
+    for name, value in nested:
+        sub = f"{table}.{name}" if table else name
+        body = to_toml(value, sub)
+        out += f"\n\n[{sub}]\n{body}" if not body.startswith("\n") else f"\n\n[{sub}]{body}"
+    return out.strip("\n") + "\n" if not table else out

@@ -46,6 +46,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     link.add_argument("--listen", metavar="EP", help="listen instead (the slave connects)")
     p.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (default: peer)")
     p.add_argument("--config", type=Path, help="TOML file of master parameters (see docs)")
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print every parameter with its default and range as TOML, and exit",
+    )
     p.add_argument("--zenoh-config", type=Path, help="json5 Zenoh config file (flags override)")
     p.add_argument("--delay-ms", type=float, help="delay shim: one-way delay added to outgoing")
     p.add_argument("--jitter-ms", type=float, help="delay shim: ± uniform jitter")
@@ -79,6 +84,11 @@ def run(args: argparse.Namespace) -> int:
     from slave.node import install_signal_handlers
 
     params = load(args.config, MasterParams) if args.config else MasterParams()
+    if args.print_config:
+        from common.config import to_toml
+
+        print(to_toml(params), end="")
+        return 0
     script_arg = args.script or Path("demo")
     path = script_arg if script_arg.suffix == ".toml" else shipped_script(str(script_arg))
     script = load_script(path)

@@ -73,6 +73,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (default: peer)")
     p.add_argument("--config", type=Path, help="TOML file of slave parameters (see docs)")
+    p.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print every parameter with its default and range as TOML, and exit",
+    )
     p.add_argument("--zenoh-config", type=Path, help="json5 Zenoh config file (flags override)")
     p.add_argument("--seed", type=int, default=0, help="seed of the laser noise (default: 0)")
     p.add_argument("--delay-ms", type=float, help="delay shim: one-way delay added to outgoing")
@@ -114,7 +119,13 @@ def build(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def run(args: argparse.Namespace) -> int:
-    from slave.node import SlaveNode, install_signal_handlers
+    from slave.node import SlaveConfig, SlaveNode, install_signal_handlers
+
+    if args.print_config:
+        from common.config import to_toml
+
+        print(to_toml(load(args.config, SlaveConfig) if args.config else SlaveConfig()), end="")
+        return 0
 
     cfg, world, pose, zcfg = build(args)
     stop = threading.Event()

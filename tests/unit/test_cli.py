@@ -30,3 +30,30 @@ def test_no_command_prints_help_and_fails() -> None:
     res = run_cli()
     assert res.returncode == 2
     assert "usage: teleop" in res.stdout
+
+
+def test_print_config_round_trips_and_bad_values_fail_with_file_line_key_range(
+    tmp_path,
+) -> None:
+    for cmd in ("slave", "master"):
+        res = run_cli(cmd, "--print-config")
+        assert res.returncode == 0, res.stderr
+        path = tmp_path / f"{cmd}.toml"
+        path.write_text(res.stdout)
+        again = run_cli(cmd, "--config", str(path), "--print-config")
+        assert again.returncode == 0 and again.stdout == res.stdout
+    text = (tmp_path / "slave.toml").read_text()
+    bad = text.replace("decel = 0.6", "decel = -2.0")
+    line = bad.splitlines().index(next(x for x in bad.splitlines() if x.startswith("decel =")))
+    (tmp_path / "bad.toml").write_text(bad)
+    res = run_cli("slave", "--config", str(tmp_path / "bad.toml"))
+    assert res.returncode == 2
+    assert f"bad.toml:{line + 1}:" in res.stderr
+    assert "robot.decel = -2.0 is out of range (allowed [0.01, 20])" in res.stderr
+
+
+def test_bad_pose_and_missing_map_are_clear(tmp_path) -> None:
+    res = run_cli("slave", "--pose", "1,2")
+    assert res.returncode == 2 and "X,Y,THETA_DEG" in res.stderr
+    res = run_cli("slave", "--world", str(tmp_path / "nope.map"))
+    assert res.returncode == 2 and "nope.map" in res.stderr

@@ -81,7 +81,7 @@ def test_robot_params_load_from_toml(tmp_path) -> None:
 def test_bad_robot_params_name_file_line_key_and_range(tmp_path) -> None:
     f = tmp_path / "robot.toml"
     f.write_text("# robot\nwheel_radius = 0.1\nhalf_track = -3\n")
-    expected = r"robot\.toml:3: robot\.half_track = -3(\.0)?.*\[0\.05, 2\]"
+    expected = r"robot\.toml:3: half_track = -3(\.0)?.*\[0\.05, 2\]"
     with pytest.raises(ConfigError, match=expected):
         load(f, RobotParams)
     f.write_text("wheel_radus = 0.1\n")

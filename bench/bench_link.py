@@ -1,0 +1,131 @@
+"""Round trip cmd → feedback between the real daemons, and a raw Zenoh ping-pong for scale.
+
+Usage: python -m bench.bench_link [--seconds S]
+Starts `teleop slave` and `teleop master` (simulated Omni, stylus still, deadman on) on a
+free loopback port, reads the master's RTT summary (from the echoed cmd_stamp, master clock),
+then runs a raw ping-pong of a 128-byte payload between this process and a second Python
+process at 1 kHz. Prints p50/p99 of both and their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from common.zenoh_config import make_config
+
+PONG = """
+import sys, zenoh, threading
+from common.zenoh_config import make_config
+ep = sys.argv[1]
+with zenoh.open(make_config("peer", listen=[ep], connect=[])) as s:
+    pub = s.declare_publisher("bench/pong", express=True)
+    sub = s.declare_subscriber("bench/ping", lambda smp: pub.put(smp.payload))
+    print("ready", flush=True)
+    sys.stdin.read()
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def daemons(seconds: float) -> tuple[float, float, int]:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "still.toml"
+        script.write_text(
+            "novice = false\n[[segments]]\nduration = 0.3\ndeadman = false\n"
+            f"[[segments]]\nduration = {seconds}\ndeadman = true\n"
+        )
+        base = [sys.executable, "-m", "common.cli", "--log-level", "warning"]
+        slave = subprocess.Popen([*base, "slave", "--world", "office", "--listen", ep])
+        try:
+            time.sleep(2.0)
+            out = subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "common.cli",
+                    "master",
+                    "--script",
+                    str(script),
+                    "--connect",
+                    ep,
+                ],
+                capture_output=True,
+                text=True,
+                timeout=seconds + 60,
+            )
+        finally:
+            slave.terminate()
+            slave.wait(timeout=10)
+    m = re.search(r"RTT p50 ([\d.]+) ms p99 ([\d.]+) ms over (\d+)", out.stderr + out.stdout)
+    if not m:
+        raise SystemExit(f"no RTT summary from the master:\n{out.stderr[-2000:]}")
+    return float(m.group(1)), float(m.group(2)), int(m.group(3))
+
+
+def ping_pong(seconds: float) -> tuple[float, float, int]:
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    pong = subprocess.Popen(
+        [sys.executable, "-c", PONG, ep], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    assert pong.stdout is not None and pong.stdin is not None
+    pong.stdout.readline()
+    rtts: list[float] = []
+    got = threading.Event()
+    sent = [0.0]
+
+    def on_pong(sample: zenoh.Sample) -> None:
+        rtts.append((time.perf_counter() - sent[0]) * 1000.0)
+        got.set()
+
+    try:
+        with zenoh.open(make_config("peer", listen=[], connect=[ep])) as s:
+            sub = s.declare_subscriber("bench/pong", on_pong)
+            pub = s.declare_publisher("bench/ping", express=True)
+            payload = bytes(128)
+            time.sleep(1.0)
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                got.clear()
+                sent[0] = time.perf_counter()
+                pub.put(payload)
+                got.wait(1.0)
+                time.sleep(max(0.0, 0.001 - (time.perf_counter() - sent[0])))
+            sub.undeclare()
+            pub.undeclare()
+    finally:
+        pong.stdin.close()
+        pong.wait(timeout=10)
+    arr = np.asarray(rtts[100:])
+    return float(np.percentile(arr, 50)), float(np.percentile(arr, 99)), len(arr)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="seconds per measurement")
+    args = parser.parse_args()
+    d50, d99, dn = daemons(args.seconds)
+    r50, r99, rn = ping_pong(args.seconds)
+    print(f"daemons cmd->feedback RTT: p50 {d50:.3f} ms  p99 {d99:.3f} ms  ({dn} samples)")
+    print(f"raw zenoh ping-pong RTT:   p50 {r50:.3f} ms  p99 {r99:.3f} ms  ({rn} samples)")
+    print(f"ratio daemons/raw:         p50 {d50 / r50:.1f}x  p99 {d99 / r99:.1f}x")
+    print("target: daemons p50 <= 1.5 ms")
+
+
+if __name__ == "__main__":
+    main()
