@@ -34,6 +34,7 @@ from slave.potential import (
     repulsive_force_moving,
 )
 from slave.robot import RobotParams
+from slave.sweep import LaserSweep
 from slave.world import World
 
 Vec2 = tuple[float, float]
@@ -52,6 +53,7 @@ class SimParams:
 
     dt: float = param(1e-3, 1e-4, 0.02, doc="control period [s]")
     clearance_every: int = param(10, 1, 1000, doc="ticks between clearance measurements [1]")
+    laser_sweep_ticks: int = param(20, 1, 100, doc="control ticks one scan's rays are spread over")
     robot: RobotParams = dataclasses.field(default_factory=RobotParams)
     control: ControlParams = dataclasses.field(default_factory=ControlParams)
     lookahead: la.LookaheadParams = dataclasses.field(default_factory=la.LookaheadParams)
@@ -132,6 +134,7 @@ class SimRobot:
         self.scan_pose: Pose = start
         self.particles = np.zeros((0, 2))
         self.laser_ticks = max(1, round(1.0 / (params.laser.rate * params.dt)))
+        self.sweep = LaserSweep(self.laser, world, min(params.laser_sweep_ticks, self.laser_ticks))
         self.reset(start)
 
     def reset(self, pose: Pose) -> None:
@@ -160,8 +163,15 @@ class SimRobot:
         return self.state.x, self.state.y, math.atan2(math.sin(phi), math.cos(phi))
 
     def _scan(self) -> None:
-        x, y, phi = self.pose()
-        self.scan_ranges = self.laser.scan(x, y, phi, self.rng)
+        """Take a whole scan now (at reset)."""
+        self.sweep.start(*self.pose(), self.rng)
+        while not self.sweep.advance():
+            pass
+        self._scan_done()
+
+    def _scan_done(self) -> None:
+        x, y, phi = self.sweep.pose
+        self.scan_ranges = self.sweep.result()
         self.scan_pose = (x, y, phi)
         sx, sy, sphi = self.laser.sensor_pose(x, y, phi)
         self.particles = closest_per_sector(
@@ -187,9 +197,12 @@ class SimRobot:
         w = model.c * (wr - wl)
         p0 = (state.x, state.y)
 
-        new_scan = self.ticks % self.laser_ticks == 0 and self.ticks > 0
-        if new_scan:
-            self._scan()
+        if self.ticks % self.laser_ticks == 0 and self.ticks > 0:
+            self.sweep.start(state.x, state.y, math.atan2(sp, cp), self.rng)
+        new_scan = False
+        if self.sweep.active and self.sweep.advance():
+            self._scan_done()
+            new_scan = True
 
         if cmd.enable:
             self.look = look = la.plan(self.look, cmd.L, p.lookahead, dt)
