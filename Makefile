@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck unit bench clean
+.PHONY: demo test lint typecheck system-deps bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,11 +22,19 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-test: lint typecheck
+system-deps:
+	bash tools/system-deps.sh
+
+test: system-deps lint typecheck
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
 	$(BIN)/python -m bench.bench_tick
+	$(BIN)/python -m bench.bench_codec
+	$(BIN)/python -m bench.bench_laser
+	$(BIN)/python -m bench.bench_closed_loop
+	$(BIN)/python -m bench.bench_link
+	$(BIN)/python -m bench.bench_slave_loop
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
