@@ -11,12 +11,15 @@ import argparse
 import logging
 import math
 import threading
-from pathlib import Path
 
+from common.cli_args import (
+    add_config_arguments,
+    add_link_arguments,
+    add_shim_arguments,
+    shim_from_args,
+    zenoh_config_from_args,
+)
 from common.config import load
-from common.errors import ConfigError
-from common.keys import DEFAULT_ROBOT
-from common.zenoh_config import DEFAULT_ENDPOINT, make_config
 
 log = logging.getLogger("slave")
 
@@ -34,24 +37,6 @@ def parse_pose(text: str) -> tuple[float, float, float]:
     return x, y, math.radians(th)
 
 
-def zenoh_config_from_args(args: argparse.Namespace, default_listen: bool):  # type: ignore[no-untyped-def]
-    """Zenoh config from --zenoh-config, --mode, --listen, --connect (flags win over the file).
-
-    With a file, only the flags given override it. Without one, the slave listens on the
-    loopback default (the master connects to it) unless told otherwise.
-    """
-    listen = [args.listen] if args.listen else None
-    connect = [args.connect] if args.connect else None
-    if args.zenoh_config is not None:
-        return make_config(args.mode, listen=listen, connect=connect, file=args.zenoh_config)
-    if default_listen:
-        if connect is None and listen is None:
-            listen = [DEFAULT_ENDPOINT]
-    elif connect is None and listen is None:
-        connect = [DEFAULT_ENDPOINT]
-    return make_config(args.mode or "peer", listen=listen or [], connect=connect or [])
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--world",
@@ -60,29 +45,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "or path to an ARIA .map file (default: office)",
     )
     p.add_argument("--pose", type=parse_pose, help="start pose X,Y,THETA_DEG (default: RobotHome)")
-    p.add_argument("--robot", default=DEFAULT_ROBOT, help=f"robot id (default: {DEFAULT_ROBOT})")
-    link = p.add_mutually_exclusive_group()
-    link.add_argument(
-        "--listen", metavar="EP", help=f"Zenoh endpoint to listen on (default: {DEFAULT_ENDPOINT})"
-    )
-    link.add_argument(
-        "--connect",
-        metavar="EP",
-        help="connect to a router/peer instead "
-        "(e.g. tcp/127.0.0.1:7446); the slave then does not listen",
-    )
-    p.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (default: peer)")
-    p.add_argument("--config", type=Path, help="TOML file of slave parameters (see docs)")
-    p.add_argument(
-        "--print-config",
-        action="store_true",
-        help="print every parameter with its default and range as TOML, and exit",
-    )
-    p.add_argument("--zenoh-config", type=Path, help="json5 Zenoh config file (flags override)")
+    add_link_arguments(p, listens_by_default=True)
+    add_config_arguments(p, "slave")
     p.add_argument("--seed", type=int, default=0, help="seed of the laser noise (default: 0)")
-    p.add_argument("--delay-ms", type=float, help="delay shim: one-way delay added to outgoing")
-    p.add_argument("--jitter-ms", type=float, help="delay shim: ± uniform jitter")
-    p.add_argument("--loss", type=float, help="delay shim: loss probability of outgoing")
+    add_shim_arguments(p)
 
 
 def build(args: argparse.Namespace):  # type: ignore[no-untyped-def]
@@ -94,27 +60,12 @@ def build(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     from slave.world import World, start_pose
 
     cfg = load(args.config, SlaveConfig) if args.config else SlaveConfig()
-    shim = cfg.shim
-    changes = {
-        k: v
-        for k, v in (
-            ("delay_ms", args.delay_ms),
-            ("jitter_ms", args.jitter_ms),
-            ("loss", args.loss),
-        )
-        if v is not None
-    }
-    if changes:
-        try:
-            shim = dataclasses.replace(shim, **changes)
-        except ConfigError as exc:
-            raise ConfigError(f"command line: {exc}") from exc
-        cfg = dataclasses.replace(cfg, shim=shim)
+    cfg = dataclasses.replace(cfg, shim=shim_from_args(args, cfg.shim))
     data = load_map(world_path(args.world))
     world = World(data, cfg.sim.robot)
     pose, why = start_pose(world, args.pose)
     log.info("%s", why)
-    zcfg = zenoh_config_from_args(args, default_listen=True)
+    zcfg = zenoh_config_from_args(args, listens_by_default=True)
     return cfg, world, pose, zcfg
 
 
