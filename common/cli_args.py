@@ -40,6 +40,12 @@ def add_link_arguments(p: argparse.ArgumentParser, *, listens_by_default: bool) 
         link.add_argument("--listen", metavar="EP", help="listen instead (the other side connects)")
     p.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (default: peer)")
     p.add_argument("--zenoh-config", type=Path, help="json5 Zenoh config file (flags override)")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run the 1 kHz loop at SCHED_FIFO priority (needs root or rtprio); "
+        "tighter timing on a busy machine",
+    )
 
 
 def add_config_arguments(p: argparse.ArgumentParser, what: str) -> None:

@@ -164,3 +164,20 @@ class RateLoop:
             self.rate_hz = (self.ticks - self._win_ticks) / elapsed
             self._win_start, self._win_ticks = now, self.ticks
         return lateness
+
+
+def prepare_loop(*, realtime: bool = False) -> list[str]:
+    """Tune this process for a 1 kHz Python loop on the calling thread; return notes.
+
+    - GIL switch interval 0.5 ms (default 5 ms), so Zenoh's callback threads get in between
+      ticks instead of waiting behind a busy loop;
+    - the objects built at start-up are moved out of the cyclic GC's reach (``gc.freeze``),
+      so collections stay short while the loop runs;
+    - :func:`prepare_thread` (timer slack; SCHED_FIFO with ``realtime``).
+    """
+    import gc
+
+    sys.setswitchinterval(0.0005)
+    gc.collect()
+    gc.freeze()
+    return ["GIL switch interval 0.5 ms", "gc frozen", *prepare_thread(realtime=realtime)]

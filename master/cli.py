@@ -82,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         zcfg,
         robot_id=args.robot,
         shim=shim_from_args(args, ShimParams(), seed=args.seed),
+        realtime=args.realtime,
         done=done,
     )
     return node.run(stop)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import collections
 import logging
 import math
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -24,7 +23,7 @@ from common.errors import ProtocolError
 from common.keys import Keys, new_session_id
 from common.link import Link, ShimParams
 from common.messages import Cmd, Feedback, State
-from common.rate import RateLoop
+from common.rate import RateLoop, prepare_loop
 from common.rejects import RejectCounter
 from common.zenoh_config import open_session
 from master.core import MasterCore, MasterParams, MasterTick
@@ -48,8 +47,10 @@ class MasterNode:
         robot_id: str = "p3dx",
         shim: ShimParams | None = None,
         done: Callable[[], bool] | None = None,
+        realtime: bool = False,
     ) -> None:
         self.params = params
+        self.realtime = realtime
         self.core = MasterCore(device, params)
         self.device_step = device_step
         self.keys = Keys(robot_id)
@@ -102,7 +103,6 @@ class MasterNode:
 
     # --- loop --------------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> int:
-        sys.setswitchinterval(0.0005)
         with open_session(self.zenoh_config) as session:
             token = session.liveliness().declare_token(self.keys.alive_master(self.session_id))
             cmd_pub = session.declare_publisher(self.keys.cmd, express=True)
@@ -135,6 +135,7 @@ class MasterNode:
 
     def _loop(self, stop: threading.Event, link: Link, cmd_pub: zenoh.Publisher) -> None:
         dt = 1.0 / self.params.rate
+        log.info("loop: %s", ", ".join(prepare_loop(realtime=self.realtime)))
         log_every = max(1, round(self.params.log_every * self.params.rate))
         last_fb_seq = -1
         while not stop.is_set() and not self.done():

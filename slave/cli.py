@@ -81,5 +81,7 @@ def run(args: argparse.Namespace) -> int:
     cfg, world, pose, zcfg = build(args)
     stop = threading.Event()
     install_signal_handlers(stop)
-    node = SlaveNode(cfg, world, pose, zcfg, robot_id=args.robot, seed=args.seed)
+    node = SlaveNode(
+        cfg, world, pose, zcfg, robot_id=args.robot, seed=args.seed, realtime=args.realtime
+    )
     return node.run(stop)

@@ -14,7 +14,6 @@ import dataclasses
 import logging
 import math
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -28,7 +27,7 @@ from common.errors import ProtocolError
 from common.keys import Keys
 from common.link import Link, ShimParams
 from common.messages import Cmd, Feedback, Info, Scan, State
-from common.rate import RateLoop
+from common.rate import RateLoop, prepare_loop
 from common.rejects import RejectCounter
 from common.zenoh_config import open_session
 from slave.sim import Command, SimParams, SimRobot, Tick
@@ -65,8 +64,10 @@ class SlaveNode:
         zenoh_config: zenoh.Config,
         robot_id: str = "p3dx",
         seed: int = 0,
+        realtime: bool = False,
     ) -> None:
         self.config = config
+        self.realtime = realtime
         self.keys = Keys(robot_id)
         self.robot = SimRobot(world, config.sim, start, seed=seed)
         self.supervisor = Supervisor(config.safety)
@@ -126,7 +127,6 @@ class SlaveNode:
     # --- loop ------------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> int:
         """Run until ``stop`` is set; returns the process exit code."""
-        sys.setswitchinterval(0.0005)  # let Zenoh's callback threads in between ticks
         cfg = self.config
         with open_session(self.zenoh_config) as session:
             token = session.liveliness().declare_token(self.keys.alive_slave)
@@ -169,6 +169,7 @@ class SlaveNode:
         sc: zenoh.Publisher,
     ) -> None:
         cfg = self.config
+        log.info("loop: %s", ", ".join(prepare_loop(realtime=self.realtime)))
         state_every = max(1, round(1.0 / (cfg.state_rate * cfg.sim.dt)))
         log_every = max(1, round(cfg.log_every / cfg.sim.dt))
         sup = self.supervisor
