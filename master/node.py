@@ -63,6 +63,7 @@ class MasterNode:
         self.seq = 0
         self.latest: tuple[Feedback, float] | None = None
         self.latest_state: State | None = None
+        self._told_holder = ""
         self.rtt_ms: collections.deque[float] = collections.deque(maxlen=5000)
         self.rtt_all: list[float] = []
         self.slave_alive = False
@@ -92,6 +93,16 @@ class MasterNode:
             self.rejects.reject(exc)
             return
         self.latest_state = state
+        holder = state.controller
+        if holder and holder != self.session_id and holder != self._told_holder:
+            log.warning(
+                "robot %s is controlled by master session %s: this master (%s) cannot drive "
+                "it until that session releases control or disappears",
+                self.keys.robot,
+                holder,
+                self.session_id,
+            )
+        self._told_holder = holder
         for listener in self.state_listeners:
             listener(state)
 

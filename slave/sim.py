@@ -204,14 +204,26 @@ class SimRobot:
             self._scan_done()
             new_scan = True
 
+        # L follows the command even while disabled, so an enable edge does not start with an
+        # L step that would drag the robot to re-seat y on ŷ.
+        self.look = look = la.plan(self.look, cmd.L, p.lookahead, dt)
+        y = (state.x + look.L * cp, state.y + look.L * sp)
         if cmd.enable:
-            self.look = look = la.plan(self.look, cmd.L, p.lookahead, dt)
-            y = (state.x + look.L * cp, state.y + look.L * sp)
-            self.target = tg.step(self.target, cmd.vel, cmd.acc, y, p.target, dt)
+            # ŷ moves with L̇ e_φ as y does: changing L (stylus deflection, eq. 19) changes
+            # where the robot looks, it must not by itself move the robot.
+            Ld, Ldd = look.L_dot, look.L_ddot
+            vel = (cmd.vel[0] + Ld * cp, cmd.vel[1] + Ld * sp)
+            acc = (
+                cmd.acc[0] + Ldd * cp - Ld * w * sp,
+                cmd.acc[1] + Ldd * sp + Ld * w * cp,
+            )
+            y_dot = (
+                (v + Ld) * cp - look.L * w * sp,
+                (v + Ld) * sp + look.L * w * cp,
+            )
+            self.target = tg.step(self.target, vel, acc, y, p.target, dt, y_dot)
             vel_cmd = cmd.vel
         else:
-            self.look = look = la.plan(self.look, self.look.L, p.lookahead, dt)
-            y = (state.x + look.L * cp, state.y + look.L * sp)
             self.target = tg.reset(y)
             vel_cmd = (0.0, 0.0)
 

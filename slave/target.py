@@ -51,9 +51,20 @@ def reset(y: Vec2) -> TargetState:
 
 
 def step(
-    target: TargetState, vel: Vec2, acc: Vec2, y: Vec2, params: TargetParams, dt: float
+    target: TargetState,
+    vel: Vec2,
+    acc: Vec2,
+    y: Vec2,
+    params: TargetParams,
+    dt: float,
+    y_dot: Vec2 = (0.0, 0.0),
 ) -> TargetState:
-    """Integrate ŷ by ``dt`` [s] with command ``vel`` [m/s], ``acc`` [m/s²], leashed to ``y``."""
+    """Integrate ŷ by ``dt`` [s] with command ``vel`` [m/s], ``acc`` [m/s²], leashed to ``y``.
+
+    While the leash is taut ŷ moves like the clamped point it is: its outward velocity is at
+    most y's own (``y_dot``, m/s), so a robot that keeps up still gets the full feed-forward
+    and a blocked one is not pushed by a target velocity ŷ does not have.
+    """
     px, py = target.ref.pos
     nx, ny = px + vel[0] * dt, py + vel[1] * dt
     ex, ey = nx - y[0], ny - y[1]
@@ -62,4 +73,8 @@ def step(
         return TargetState(Reference((nx, ny), vel, acc), taut=False)
     axis = (ex / dist, ey / dist)
     pos = (y[0] + axis[0] * params.leash, y[1] + axis[1] * params.leash)
-    return TargetState(Reference(pos, _project(vel, axis), _project(acc, axis)), taut=True)
+    excess = (vel[0] - y_dot[0]) * axis[0] + (vel[1] - y_dot[1]) * axis[1]
+    if excess <= 0.0:
+        return TargetState(Reference(pos, vel, acc), taut=True)
+    vel = (vel[0] - excess * axis[0], vel[1] - excess * axis[1])
+    return TargetState(Reference(pos, vel, _project(acc, axis)), taut=True)

@@ -230,3 +230,26 @@ def test_sigterm_to_both_exits_0_within_2_s(
         assert proc.wait(timeout=5) == 0, proc.output()[-2000:]
         assert time.monotonic() - t0 <= 2.0
     assert "stopped cleanly" in slave.output()
+
+
+def test_a_second_master_cannot_drive_and_is_told_who_holds_control(
+    procs, endpoint: str, observer: Observer, tmp_path: Path
+) -> None:
+    start_slave(procs, endpoint, OPEN_ROOM)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    first = start_master(
+        procs, endpoint, script(tmp_path, "first", [(0.3, 0, 0, False), (8.0, 0.0, 0.0, True)])
+    )
+    observer.wait_for(lambda: observer.last_state().controller != "", 20, "a controller")
+    holder = observer.last_state().controller
+    second = start_master(
+        procs, endpoint, script(tmp_path, "second", [(0.3, 0, 0, False), (3.0, 0.0, 1.0, True)])
+    )
+    assert second.wait(timeout=30) == 0
+    assert observer.last_state().controller == holder
+    late = [s for _, s in observer.states]
+    assert max(s.speed[0] for s in late) < 1e-3  # the second master's full stroke did nothing
+    assert f"controlled by master session {holder}" in second.output()
+    assert observer.last_state().rejects.get("foreign_session", 0) > 100
+    first.signal(signal.SIGTERM)
+    assert first.wait(timeout=5) == 0

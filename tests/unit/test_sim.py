@@ -128,3 +128,13 @@ def test_start_inside_an_obstacle_is_refused() -> None:
 
     with pytest.raises(TeleopError, match="inside an obstacle"):
         SimRobot(office(), PARAMS, (0.0, 5.0, 0.0))
+
+
+def test_changing_L_alone_does_not_move_the_robot() -> None:
+    """Eq. 19 ties L to the stylus deflection: looking further must not drive the robot."""
+    robot = SimRobot(office(), PARAMS, CORRIDOR, seed=6)
+    drive(robot, Command(False, 0.18), 1.0)
+    drive(robot, Command(True, 0.18), 0.5)
+    drive(robot, Command(True, 0.54), 2.0)  # stylus "deflected" with zero velocity
+    drive(robot, Command(True, 0.18), 2.0)
+    assert math.dist(robot.pose()[:2], CORRIDOR[:2]) < 0.01
