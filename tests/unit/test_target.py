@@ -7,6 +7,7 @@ import math
 import pytest
 
 from slave import target as tg
+from slave.control import Reference
 
 P = tg.TargetParams(leash=0.3)
 DT = 1e-3
@@ -31,13 +32,13 @@ def test_leash_holds_target_within_e_max_of_a_blocked_point() -> None:
 
 
 def test_taut_leash_keeps_the_feed_forward_of_a_point_that_keeps_up() -> None:
-    t = tg.TargetState(tg.Reference((0.3, 0.0)), taut=True)
+    t = tg.TargetState(Reference((0.3, 0.0)), taut=True)
     t = tg.step(t, (0.5, 0.0), (0.0, 0.0), (0.0005, 0.0), P, DT, y_dot=(0.5, 0.0))
     assert t.ref.vel == pytest.approx((0.5, 0.0))
 
 
 def test_sideways_part_survives_a_taut_leash() -> None:
-    t = tg.TargetState(tg.Reference((0.3, 0.0)), taut=True)
+    t = tg.TargetState(Reference((0.3, 0.0)), taut=True)
     t = tg.step(t, (1.0, 0.4), (0.0, 0.0), (0.0, 0.0), P, DT)
     assert t.ref.vel[0] == pytest.approx(0.0, abs=0.01)
     assert t.ref.vel[1] == pytest.approx(0.4, abs=0.01)
