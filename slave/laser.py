@@ -23,7 +23,15 @@ import pymunk
 
 from common.config import param, validate
 from slave.mapfile import FloatArray
-from slave.world import WORLD_CATEGORY, IntArray, Obstacles, World, build_space
+from slave.world import (
+    RUN_MAX,
+    WORLD_CATEGORY,
+    IntArray,
+    Obstacles,
+    World,
+    build_space,
+    merge_squares,
+)
 
 Method = Literal["numpy", "pymunk"]
 DEFAULT_METHOD: Method = "numpy"
@@ -103,7 +111,7 @@ class NumpyCaster:
         s = obstacles.segments
         self._x1, self._y1, self._x2, self._y2 = (np.ascontiguousarray(s[:, k]) for k in range(4))
         self._range_max = range_max
-        rects = merge_squares(obstacles.squares, obstacles.half_size, max_run=block / 2)
+        rects = merge_squares(obstacles.squares, obstacles.half_size, RUN_MAX)
         centre = 0.5 * (rects[:, :2] + rects[:, 2:])
         half = 0.5 * (rects[:, 2:] - rects[:, :2])
         cell = np.floor(centre / block).astype(np.int64)
@@ -130,7 +138,7 @@ class NumpyCaster:
                 )
                 + self._reach
             )
-            self._block_reach = np.maximum.reduceat(far, first)  # fmt: skip
+            self._block_reach = np.maximum.reduceat(far, first)
 
     def cast(self, ox: float, oy: float, angles: FloatArray) -> FloatArray:
         n = len(angles)
@@ -190,41 +198,6 @@ class NumpyCaster:
         leave = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
         hit = (enter <= leave) & (leave >= 0.0)
         np.minimum.at(out, beam[hit], np.maximum(enter[hit], 0.0))
-
-
-def merge_squares(centres: FloatArray, h: float, max_run: float) -> FloatArray:
-    """Axis-aligned rectangles ``xlo ylo xhi yhi`` (R, 4) [m] covering exactly the squares of
-    half side ``h`` at ``centres`` (M, 2): runs of lattice neighbours along x, then the lone
-    squares left over along y, each run at most ``max_run`` m long (squares off the lattice
-    of the first one stay single). Edges are ``centre ± h`` of the end squares, exactly as
-    :func:`~slave.world.build_space` places them."""
-    sq = np.asarray(centres, dtype=float).reshape(-1, 2)
-    if len(sq) == 0:
-        return np.zeros((0, 4))
-    k = (sq - sq[0]) / (2.0 * h)
-    ki = np.round(k).astype(np.int64)
-    on = np.all(np.abs(k - ki) < 1e-6, axis=1)
-    cap = max(1, int(max_run / (2.0 * h)))
-    rects = [np.hstack([sq[~on] - h, sq[~on] + h])]
-    lone = np.flatnonzero(on)  # indices of squares not in a run yet
-    for axis in (0, 1):
-        other = 1 - axis
-        idx = lone[np.lexsort((ki[lone, axis], ki[lone, other]))]
-        if len(idx) == 0:
-            break
-        step = np.diff(ki[idx], axis=0)
-        start = np.r_[True, (step[:, other] != 0) | (step[:, axis] != 1)]
-        run = np.cumsum(start) - 1
-        pos = np.arange(len(idx)) - np.flatnonzero(start)[run]
-        start |= pos % cap == 0
-        run = np.cumsum(start) - 1
-        length = np.bincount(run)
-        first = np.flatnonzero(start)
-        keep = length > 1 if axis == 0 else np.ones(len(first), dtype=bool)
-        lo, hi = sq[idx[first[keep]]], sq[idx[first[keep] + length[keep] - 1]]
-        rects.append(np.hstack([lo - h, hi + h]))
-        lone = idx[~keep[run]]
-    return np.concatenate(rects)
 
 
 class _Beams:

@@ -102,15 +102,10 @@ def rect_corners(rects: FloatArray, angles: FloatArray) -> FloatArray:
     rects = np.asarray(rects, dtype=float).reshape(-1, 4)
     xlo, xhi = np.minimum(rects[:, 0], rects[:, 2]), np.maximum(rects[:, 0], rects[:, 2])
     ylo, yhi = np.minimum(rects[:, 1], rects[:, 3]), np.maximum(rects[:, 1], rects[:, 3])
-    local = np.stack(
-        [np.stack([xlo, ylo], 1), np.stack([xhi, ylo], 1), np.stack([xhi, yhi], 1),
-         np.stack([xlo, yhi], 1)],
-        axis=1,
-    )  # fmt: skip
+    xs = np.stack([xlo, xhi, xhi, xlo], axis=1)
+    ys = np.stack([ylo, ylo, yhi, yhi], axis=1)
     c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    return np.stack(
-        [c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]], 2
-    )
+    return np.stack([c * xs - s * ys, s * xs + c * ys], axis=2)
 
 
 class _Parser:

@@ -18,6 +18,7 @@ import dataclasses
 import functools
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 import pymunk
@@ -34,8 +35,10 @@ WORLD_CATEGORY = 0b01
 """pymunk collision category of the map's shapes."""
 ROBOT_CATEGORY = 0b10
 """pymunk collision category of the robot footprint (rays must not hit it)."""
-NEAR_BAND = 0.05
+NEAR_BAND = 0.03
 """Below this grid clearance [m], :meth:`World.clearance` computes the distance exactly."""
+RUN_MAX = 0.5
+"""Longest run of DATA squares merged into one rectangle for ray casting [m]."""
 START_MARGIN = 0.1
 """Extra free space around the footprint's bounding circle for a fallback start pose [m]."""
 
@@ -66,10 +69,8 @@ class Obstacles:
     def bounds(self) -> tuple[float, float, float, float] | None:
         """(xmin, ymin, xmax, ymax) of all obstacles [m], or None when there are none."""
         h = self.half_size
-        xy = np.concatenate(
-            [self.segments.reshape(-1, 2), self.squares - h, self.squares + h,
-             self.boxes.reshape(-1, 2)]
-        )  # fmt: skip
+        parts = [self.segments.reshape(-1, 2), self.squares - h, self.squares + h]
+        xy = np.concatenate([*parts, self.boxes.reshape(-1, 2)])
         if len(xy) == 0:
             return None
         lo, hi = xy.min(axis=0), xy.max(axis=0)
@@ -110,6 +111,41 @@ def outline_squares(points: FloatArray, resolution: float) -> FloatArray:
     return np.asarray(pts[~inner], dtype=float)
 
 
+def merge_squares(centres: FloatArray, h: float, max_run: float) -> FloatArray:
+    """Axis-aligned rectangles ``xlo ylo xhi yhi`` (R, 4) [m] covering exactly the squares of
+    half side ``h`` at ``centres`` (M, 2): runs of lattice neighbours along x, then the lone
+    squares left over along y, each run at most ``max_run`` m long (squares off the lattice
+    of the first one stay single). Edges are ``centre ± h`` of the end squares, exactly as
+    the squares' own corners."""
+    sq = np.asarray(centres, dtype=float).reshape(-1, 2)
+    if len(sq) == 0:
+        return np.zeros((0, 4))
+    k = (sq - sq[0]) / (2.0 * h)
+    ki = np.round(k).astype(np.int64)
+    on = np.all(np.abs(k - ki) < 1e-6, axis=1)
+    cap = max(1, int(max_run / (2.0 * h)))
+    rects = [np.hstack([sq[~on] - h, sq[~on] + h])]
+    lone = np.flatnonzero(on)  # indices of squares not in a run yet
+    for axis in (0, 1):
+        other = 1 - axis
+        idx = lone[np.lexsort((ki[lone, axis], ki[lone, other]))]
+        if len(idx) == 0:
+            break
+        step = np.diff(ki[idx], axis=0)
+        start = np.r_[True, (step[:, other] != 0) | (step[:, axis] != 1)]
+        run = np.cumsum(start) - 1
+        pos = np.arange(len(idx)) - np.flatnonzero(start)[run]
+        start |= pos % cap == 0
+        run = np.cumsum(start) - 1
+        length = np.bincount(run)
+        first = np.flatnonzero(start)
+        keep = length > 1 if axis == 0 else np.ones(len(first), dtype=bool)
+        lo, hi = sq[idx[first[keep]]], sq[idx[first[keep] + length[keep] - 1]]
+        rects.append(np.hstack([lo - h, hi + h]))
+        lone = idx[~keep[run]]
+    return np.concatenate(rects)
+
+
 def _point_segment_distance(
     x: float | FloatArray, y: float | FloatArray, s: FloatArray
 ) -> FloatArray:
@@ -135,17 +171,19 @@ def _inside_convex(polys: FloatArray, pts: FloatArray) -> NDArray[np.bool_]:
 
 def build_space(obstacles: Obstacles) -> pymunk.Space:
     """A pymunk space whose static body holds the obstacles (category :data:`WORLD_CATEGORY`):
-    segments of radius 0, one square Poly per point, one Poly per box."""
+    segments of radius 0, the point squares as Polys (merged into runs of at most
+    :data:`RUN_MAX`, see :func:`merge_squares`: the same union, half the shapes), one Poly
+    per box."""
     space = pymunk.Space()
     body = space.static_body
-    h = obstacles.half_size
     shapes: list[pymunk.Shape] = [
         pymunk.Segment(body, (x1, y1), (x2, y2), 0.0)
         for x1, y1, x2, y2 in obstacles.segments.tolist()
     ]
+    rects = merge_squares(obstacles.squares, obstacles.half_size, RUN_MAX)
     shapes += [
-        pymunk.Poly(body, [(x - h, y - h), (x + h, y - h), (x + h, y + h), (x - h, y + h)])
-        for x, y in obstacles.squares.tolist()
+        pymunk.Poly(body, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+        for x0, y0, x1, y1 in rects.tolist()
     ]
     shapes += [pymunk.Poly(body, [tuple(c) for c in box]) for box in obstacles.boxes.tolist()]
     world = pymunk.ShapeFilter(categories=WORLD_CATEGORY)
@@ -161,10 +199,10 @@ class DistanceGrid:
 
     Built by marking the nodes next to obstacle samples, a Euclidean distance transform that
     finds the nearest marked node of every node, and the exact distance from each node to the
-    obstacle that marked that node (or that marked one of its 8 neighbours, if nearer). A node
+    obstacle that marked that node (or the one found for a 4-neighbour, if nearer). A node
     value is therefore the distance to a real obstacle: never below the true distance, above
     it by at most :attr:`error_bound` (≈1.8 × spacing); measured on the shipped maps: exact
-    (< 0.1 mm) at 98 % of the nodes, ≤ 8 mm off at worst. Inside boxes and squares it is 0.
+    (< 0.1 mm) at 97 % of the nodes, ≤ 9 mm off at worst. Inside boxes and squares it is 0.
     The grid covers the obstacles' bounding box plus ``pad`` on every side; farther away every
     obstacle is more than ``pad`` away.
     """
@@ -214,15 +252,12 @@ class DistanceGrid:
         nearest = distance_transform_edt(label < 0, return_distances=False, return_indices=True)
         lab = label[nearest[0], nearest[1]].ravel()
         del nearest, label
-        dist = np.empty(self.ny * self.nx)
-        chunk = 1 << 20
-        for a in range(0, len(lab), chunk):
-            nodes = np.arange(a, min(a + chunk, len(lab)))
-            dist[nodes] = self._exact(obstacles, nodes, lab[nodes])
+        table = _obstacle_table(obstacles)
+        dist = self._exact(table, np.arange(len(lab)), lab)
         # The nearest marked node may belong to a slightly farther obstacle than the nearest
-        # one: try the obstacles of the 8 neighbours too (this removes almost all the error).
+        # one: try the obstacles of the 4 neighbours too (this removes most of the error).
         grid_lab = lab.reshape(self.ny, self.nx)
-        for di, dj in ((0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1)):
+        for di, dj in ((0, 1), (0, -1), (1, 0), (-1, 0)):
             cand = np.full((self.ny, self.nx), -1, dtype=np.int32)
             dst = cand[max(0, di) : self.ny + min(0, di), max(0, dj) : self.nx + min(0, dj)]
             dst[...] = grid_lab[
@@ -230,7 +265,7 @@ class DistanceGrid:
             ]
             flat = cand.ravel()
             nodes = np.flatnonzero((flat != lab) & (flat >= 0))
-            d = self._exact(obstacles, nodes, flat[nodes])
+            d = self._exact(table, nodes, flat[nodes])
             better = d < dist[nodes]
             dist[nodes[better]] = d[better]
             lab[nodes[better]] = flat[nodes[better]]
@@ -246,22 +281,27 @@ class DistanceGrid:
             values[ii.ravel()[inside], jj.ravel()[inside]] = 0.0
         return values
 
-    def _exact(self, obstacles: Obstacles, nodes: IntArray, lab: NDArray[np.int32]) -> FloatArray:
-        """Exact distance from grid nodes (flat indices) to obstacles ``lab`` (segment index,
-        or number of segments + square index) [m]."""
-        seg, sq, h = obstacles.segments, obstacles.squares, obstacles.half_size
-        x = (self.x0 + self.spacing * (nodes % self.nx)).astype(np.float64)
-        y = (self.y0 + self.spacing * (nodes // self.nx)).astype(np.float64)
+    def _exact(
+        self, table: tuple[FloatArray, ...], nodes: IntArray, lab: NDArray[np.integer[Any]]
+    ) -> FloatArray:
+        """Exact distance [m] from grid nodes (flat indices) to obstacles ``lab`` of ``table``
+        (see :func:`_obstacle_table`), in chunks to bound the temporary memory."""
         out = np.empty(len(nodes))
-        is_seg = lab < len(seg)
-        if is_seg.any():
-            out[is_seg] = _point_segment_distance(x[is_seg], y[is_seg], seg[lab[is_seg]])
-        if not is_seg.all():
-            q = sq[lab[~is_seg] - len(seg)]
-            dx = np.maximum(np.abs(x[~is_seg] - q[:, 0]) - h, 0.0)
-            dy = np.maximum(np.abs(y[~is_seg] - q[:, 1]) - h, 0.0)
-            out[~is_seg] = np.hypot(dx, dy)
+        chunk = 1 << 18
+        for a in range(0, len(nodes), chunk):
+            out[a : a + chunk] = self._exact_chunk(table, nodes[a : a + chunk], lab[a : a + chunk])
         return out
+
+    def _exact_chunk(
+        self, table: tuple[FloatArray, ...], nodes: IntArray, lab: NDArray[np.integer[Any]]
+    ) -> FloatArray:
+        ax, ay, ex, ey, inv, half = (col[lab] for col in table)
+        x = self.x0 + self.spacing * (nodes % self.nx) - ax
+        y = self.y0 + self.spacing * (nodes // self.nx) - ay
+        t = np.minimum(np.maximum((x * ex + y * ey) * inv, 0.0), 1.0)
+        dx = np.maximum(np.abs(x - t * ex) - half, 0.0)
+        dy = np.maximum(np.abs(y - t * ey) - half, 0.0)
+        return np.asarray(np.hypot(dx, dy))
 
     def node(self, x: float, y: float) -> tuple[float, float] | None:
         """(value at the node nearest (x, y) [m], distance from (x, y) to that node [m]),
@@ -304,6 +344,25 @@ class DistanceGrid:
         py = self.y0 + self.spacing * free[:, 0]
         best = int(np.argmin((px - x) ** 2 + (py - y) ** 2))
         return float(px[best]), float(py[best])
+
+
+def _obstacle_table(obstacles: Obstacles) -> tuple[FloatArray, ...]:
+    """Columns (ax, ay, ex, ey, 1/|e|², half) for segments then squares, so that one formula
+    gives the distance from p to either: the nearest point c = a + t e of the segment (a
+    square is the zero-length segment at its centre), then the box of half side ``half``
+    (0 for segments) around c."""
+    seg, sq = obstacles.segments, obstacles.squares
+    e = seg[:, 2:] - seg[:, :2]
+    len2 = (e * e).sum(axis=1)
+    zeros = np.zeros(len(sq))
+    return (
+        np.concatenate([seg[:, 0], sq[:, 0]]),
+        np.concatenate([seg[:, 1], sq[:, 1]]),
+        np.concatenate([e[:, 0], zeros]),
+        np.concatenate([e[:, 1], zeros]),
+        np.concatenate([np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0), zeros]),
+        np.concatenate([np.zeros(len(seg)), np.full(len(sq), obstacles.half_size)]),
+    )
 
 
 class _Cells:
@@ -397,9 +456,9 @@ class World:
         pad = clearance_range + 2.0 * self._r_out + 6.0 * grid_spacing
         self.grid = DistanceGrid(self.obstacles, grid_spacing, pad)
         self._cells = _Cells(self.obstacles, self.grid, cell_size, self._r_out + NEAR_BAND)
-        self._box = np.array([[max(xs), min(ys)], [max(xs), max(ys)], [min(xs), max(ys)],
-                              [min(xs), min(ys)]])  # fmt: skip
-        outline = _perimeter(min(xs), max(xs), min(ys), max(ys), grid_spacing)
+        lo_x, hi_x, lo_y, hi_y = min(xs), max(xs), min(ys), max(ys)
+        self._box = np.array([[hi_x, lo_y], [hi_x, hi_y], [lo_x, hi_y], [lo_x, lo_y]])  # CCW
+        outline = _perimeter(lo_x, hi_x, lo_y, hi_y, grid_spacing)
         self._perimeter = outline / grid_spacing  # robot frame, grid units
         self._sat = _BoxTest(self._a, self._b, self.obstacles.half_size)
         self._square_corners = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])

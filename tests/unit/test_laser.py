@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from common.errors import ConfigError
-from slave.laser import DEFAULT_METHOD, RANGE_MAX_MM_MODE, Laser, LaserParams, merge_squares
+from slave.laser import DEFAULT_METHOD, RANGE_MAX_MM_MODE, Laser, LaserParams
 from slave.mapfile import MapData, Pose, load_map, parse_map, shipped_maps
-from slave.world import Obstacles, World
+from slave.world import Obstacles, World, merge_squares
 
 MAPS = shipped_maps()
 EXACT = LaserParams(range_noise=0.0, angle_noise=0.0)
@@ -215,8 +215,7 @@ def test_merged_rectangles_cover_exactly_the_squares() -> None:
     area = np.prod(rects[:, 2:] - rects[:, :2], axis=1).sum()
     assert area == pytest.approx((len(centres) + 2) * (2 * h) ** 2)
     pts = np.vstack([centres, off])
-    inside = (
-        (pts[:, None, 0] > rects[:, 0]) & (pts[:, None, 0] < rects[:, 2])
-        & (pts[:, None, 1] > rects[:, 1]) & (pts[:, None, 1] < rects[:, 3])
-    )  # fmt: skip
+    in_x = (pts[:, None, 0] > rects[:, 0]) & (pts[:, None, 0] < rects[:, 2])
+    in_y = (pts[:, None, 1] > rects[:, 1]) & (pts[:, None, 1] < rects[:, 3])
+    inside = in_x & in_y
     assert np.all(inside.sum(axis=1) == 1)  # every square in exactly one rectangle
