@@ -218,8 +218,13 @@ class _Sines:
         """Offset [m] and its rate [m/s] at time ``t`` [s]."""
 
         def axis(comps: tuple[tuple[float, float, float], ...]) -> tuple[float, float]:
-            pos = sum(a * math.sin(w * t + p) for a, w, p in comps)
-            vel = sum(a * w * math.cos(w * t + p) for a, w, p in comps)
+            # A plain loop: this runs twice per servo step (tremor and drift).
+            pos = vel = 0.0
+            sin, cos = math.sin, math.cos
+            for a, w, p in comps:
+                angle = w * t + p
+                pos += a * sin(angle)
+                vel += a * w * cos(angle)
             return pos, vel
 
         px, vx = axis(self.x)
