@@ -24,7 +24,7 @@ def main() -> None:
     parser.add_argument("--worlds", nargs="+", default=["office", "AMROffice"])
     args = parser.parse_args()
     maps = shipped_maps()
-    params = SimParams()
+    params = SimParams(laser_sweep_ticks=1)  # throughput: one numpy scan per 100 ms
     print(
         f"closed loop, {args.seconds:.0f} s simulated per world, "
         f"CPython {platform.python_version()} {platform.machine()}"

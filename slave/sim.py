@@ -53,7 +53,11 @@ class SimParams:
 
     dt: float = param(1e-3, 1e-4, 0.02, doc="control period [s]")
     clearance_every: int = param(10, 1, 1000, doc="ticks between clearance measurements [1]")
-    laser_sweep_ticks: int = param(20, 1, 100, doc="control ticks one scan's rays are spread over")
+    laser_sweep_ticks: int = param(
+        20, 1, 100, doc="ticks a scan's rays are spread over (1: whole numpy scan at once)"
+    )
+    """20 for the paced daemon (no tick pays for a whole scan); 1 for throughput (lockstep
+    runs, benchmarks), where one vectorised scan costs ~3x less CPU than 181 single rays."""
     robot: RobotParams = dataclasses.field(default_factory=RobotParams)
     control: ControlParams = dataclasses.field(default_factory=ControlParams)
     lookahead: la.LookaheadParams = dataclasses.field(default_factory=la.LookaheadParams)
@@ -164,14 +168,23 @@ class SimRobot:
 
     def _scan(self) -> None:
         """Take a whole scan now (at reset)."""
+        if self.params.laser_sweep_ticks == 1:
+            self._scan_whole(*self.pose())
+            return
         self.sweep.start(*self.pose(), self.rng)
         while not self.sweep.advance():
             pass
         self._scan_done()
 
+    def _scan_whole(self, x: float, y: float, phi: float) -> None:
+        self._particles_from(self.laser.scan(x, y, phi, self.rng), (x, y, phi))
+
     def _scan_done(self) -> None:
-        x, y, phi = self.sweep.pose
-        self.scan_ranges = self.sweep.result()
+        self._particles_from(self.sweep.result(), self.sweep.pose)
+
+    def _particles_from(self, ranges: np.ndarray, pose: Pose) -> None:
+        x, y, phi = pose
+        self.scan_ranges = ranges
         self.scan_pose = (x, y, phi)
         sx, sy, sphi = self.laser.sensor_pose(x, y, phi)
         self.particles = closest_per_sector(
@@ -197,9 +210,13 @@ class SimRobot:
         w = model.c * (wr - wl)
         p0 = (state.x, state.y)
 
-        if self.ticks % self.laser_ticks == 0 and self.ticks > 0:
-            self.sweep.start(state.x, state.y, math.atan2(sp, cp), self.rng)
         new_scan = False
+        if self.ticks % self.laser_ticks == 0 and self.ticks > 0:
+            if p.laser_sweep_ticks == 1:
+                self._scan_whole(state.x, state.y, math.atan2(sp, cp))
+                new_scan = True
+            else:
+                self.sweep.start(state.x, state.y, math.atan2(sp, cp), self.rng)
         if self.sweep.active and self.sweep.advance():
             self._scan_done()
             new_scan = True
