@@ -26,6 +26,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--world", default="AMROffice")
+    parser.add_argument("--realtime", action="store_true", help="SCHED_FIFO loop (needs root)")
     args = parser.parse_args()
     cfg = SlaveConfig()
     world = World(load_map(shipped_maps()[args.world]), cfg.sim.robot)
@@ -34,7 +35,7 @@ def main() -> None:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     zcfg = make_config("peer", listen=[f"tcp/127.0.0.1:{port}"], connect=[])
-    node = SlaveNode(cfg, world, pose, zcfg)
+    node = SlaveNode(cfg, world, pose, zcfg, realtime=args.realtime)
     starts: list[float] = []
     wait = node.loop.wait
 

@@ -137,8 +137,25 @@ def _shifted_magnitude(K: FloatArray, c: _Constants) -> FloatArray:
     return mag
 
 
-@functools.lru_cache(maxsize=64)
+_BY_ID: dict[int, tuple[RepulsiveParams, _Constants]] = {}
+
+
 def _constants(params: RepulsiveParams) -> _Constants:
+    """Constants of ``params``, cached by identity (hashing a frozen dataclass on every
+    1 kHz call cost more than the look-up; the entry keeps ``params`` alive, so its id
+    cannot be reused while cached)."""
+    hit = _BY_ID.get(id(params))
+    if hit is not None and hit[0] is params:
+        return hit[1]
+    c = _compute_constants(params)
+    if len(_BY_ID) > 256:
+        _BY_ID.clear()
+    _BY_ID[id(params)] = (params, c)
+    return c
+
+
+@functools.lru_cache(maxsize=64)
+def _compute_constants(params: RepulsiveParams) -> _Constants:
     reach = params.margin + params.influence
     c = _Constants(
         margin=params.margin,
