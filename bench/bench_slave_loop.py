@@ -3,7 +3,8 @@
 Usage: python -m bench.bench_slave_loop [--seconds S] [--world NAME]
 Runs the real SlaveNode (Zenoh session, publishers, laser at 10 Hz, field, control) in this
 process on a free loopback port, with no master (the robot holds still, every stage still
-runs), records the start time of every tick and prints period p50/p99/max, the p99 period
+runs), records the start time of every tick and prints the work per tick, period p50/p99/max,
+the p99 period
 error and the overrun count.
 """
 
@@ -37,9 +38,12 @@ def main() -> None:
     zcfg = make_config("peer", listen=[f"tcp/127.0.0.1:{port}"], connect=[])
     node = SlaveNode(cfg, world, pose, zcfg, realtime=args.realtime)
     starts: list[float] = []
+    work: list[float] = []
     wait = node.loop.wait
 
     def timed_wait() -> float:
+        if starts:
+            work.append(time.perf_counter() - starts[-1])  # the previous tick's own work
         late = wait()
         starts.append(time.perf_counter())
         return late
@@ -51,6 +55,8 @@ def main() -> None:
     node.run(stop)
     periods = np.diff(np.asarray(starts[1000:])) * 1e6
     err = np.abs(periods - 1000.0)
+    busy = np.asarray(work[1000:]) * 1e6
+    print(f"  (work per tick p50 {np.median(busy):.1f} us, p99 {np.percentile(busy, 99):.1f} us)")
     print(f"slave loop in {args.world} over {args.seconds:.0f} s ({len(periods)} periods):")
     print(
         f"  period p50 {np.median(periods):.1f} us  p99 {np.percentile(periods, 99):.1f} us  "

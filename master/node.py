@@ -22,12 +22,14 @@ from common import codec
 from common.errors import ProtocolError
 from common.keys import Keys, new_session_id
 from common.link import Link, ShimParams
-from common.messages import Cmd, Feedback, State
+from common.messages import Feedback, State
 from common.rate import RateLoop, prepare_loop
 from common.rejects import RejectCounter
 from common.zenoh_config import open_session
 from master.core import MasterCore, MasterParams, MasterTick
 from master.device import DeviceSample, HapticDevice
+from master.mapping import MappedCommand
+from master.messages_out import cmd_msg, rtt_ms
 
 log = logging.getLogger("master")
 
@@ -79,11 +81,10 @@ class MasterNode:
         except ProtocolError as exc:
             self.rejects.reject(exc, now)
             return
-        if fb.cmd_seq >= 0 and fb.cmd_stamp > 0.0:
-            rtt = (now - fb.cmd_stamp) * 1000.0
-            if 0.0 <= rtt < 60_000.0:
-                self.rtt_ms.append(rtt)
-                self.rtt_all.append(rtt)
+        rtt = rtt_ms(now, fb.cmd_seq, fb.cmd_stamp)
+        if rtt is not None:
+            self.rtt_ms.append(rtt)
+            self.rtt_all.append(rtt)
         self.latest = (fb, now)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
@@ -162,16 +163,7 @@ class MasterNode:
             up = self.link_up(now)
             tick = self.core.tick(now, sample, up)
             self.seq += 1
-            c = tick.command
-            cmd = Cmd(
-                seq=self.seq,
-                stamp=now,
-                session=self.session_id,
-                enable=c.enable,
-                L=c.L,
-                vel=c.vel,
-                acc=c.acc,
-            )
+            cmd = cmd_msg(self.seq, now, self.session_id, tick.command)
             link.put(cmd_pub, codec.encode(cmd), now)
             link.pump(now)
             for listener in self.tick_listeners:
@@ -208,15 +200,8 @@ class MasterNode:
     def _shutdown(self, cmd_pub: zenoh.Publisher) -> None:
         """Send enable false (straight, not through the shim) and zero the device force."""
         self.seq += 1
-        stop_cmd = Cmd(
-            seq=self.seq,
-            stamp=time.monotonic(),
-            session=self.session_id,
-            enable=False,
-            L=self.params.mapping.L_min,
-            vel=(0.0, 0.0),
-            acc=(0.0, 0.0),
-        )
+        stop = MappedCommand(False, self.params.mapping.L_min, (0.0, 0.0), (0.0, 0.0))
+        stop_cmd = cmd_msg(self.seq, time.monotonic(), self.session_id, stop)
         cmd_pub.put(codec.encode(stop_cmd))
         self.core.device.render((0.0, 0.0, 0.0))
         if self.rtt_all:

@@ -26,10 +26,18 @@ from common.config import param, validate
 from common.errors import ProtocolError
 from common.keys import Keys
 from common.link import Link, ShimParams
-from common.messages import Cmd, Feedback, Info, Scan, State
+from common.messages import Cmd, Info, State
 from common.rate import RateLoop, prepare_loop
 from common.rejects import RejectCounter
 from common.zenoh_config import open_session
+from slave.messages_out import (
+    Mode,
+    command_for,
+    feedback_msg,
+    mode_after,
+    scan_msg,
+    state_msg,
+)
 from slave.sim import Command, SimParams, SimRobot, Tick
 from slave.supervisor import SafetyParams, Supervisor
 from slave.world import World
@@ -77,10 +85,7 @@ class SlaveNode:
         self.tokens: collections.deque[tuple[str, bool]] = collections.deque()
         self.loop = RateLoop(config.sim.dt)
         self.seq = {"feedback": 0, "state": 0, "scan": 0}
-        self.last_tick: Tick | None = None
-        self.mode = "idle"
-        self.last_reason = ""
-        self.scan_stamp = time.monotonic()
+        self.mode = Mode("idle", "no_master")
 
     # --- Zenoh callbacks (other threads) ---------------------------------------------------
     def _on_cmd(self, sample: zenoh.Sample) -> None:
@@ -184,19 +189,12 @@ class SlaveNode:
                 if reason is not None:
                     self.rejects.count(reason, f"session {cmd.session} seq {cmd.seq}", now)
             decision = sup.decide(now)
-            c = decision.cmd
-            command = (
-                Command(True, c.L, c.vel, c.acc)
-                if decision.drive and c is not None
-                else Command(False, c.L if c is not None else 0.3)
-            )
-            tick = self.robot.step(command)
-            self.last_tick = tick
+            tick = self.robot.step(command_for(decision))
             self._update_mode(decision.drive, decision.stop_reason, tick)
             if tick.new_scan:
-                self.scan_stamp = now
-                link.put(sc, codec.encode(self._scan_msg(now)), now)
-            link.put(fb, codec.encode(self._feedback_msg(now, tick, c)), now)
+                link.put(sc, codec.encode(scan_msg(self._next("scan"), now, self.robot)), now)
+            fb_msg = feedback_msg(self._next("feedback"), now, tick, decision.cmd)
+            link.put(fb, codec.encode(fb_msg), now)
             if self.robot.ticks % state_every == 0:
                 link.put(st, codec.encode(self._state_msg(now, tick, decision.controller)), now)
             link.pump(now)
@@ -204,68 +202,25 @@ class SlaveNode:
                 self._log_status(tick)
 
     def _update_mode(self, drive: bool, reason: str, tick: Tick) -> None:
-        moving = abs(tick.speed[0]) > 1e-3 or abs(tick.speed[1]) > 1e-3
-        mode = "driving" if drive else ("stopping" if moving else "stopped")
-        if not drive and reason in ("no_master", "no_master_token") and not moving:
-            mode = "idle"
-        if reason != self.last_reason and reason:
+        if reason and reason != self.mode.reason:
             log.info("robot stopping: %s", reason)
-        self.last_reason = reason
-        self.mode = mode
+        self.mode = mode_after(drive, reason, tick)
 
-    def _feedback_msg(self, now: float, tick: Tick, c: Cmd | None) -> Feedback:
-        self.seq["feedback"] += 1
-        fo, fv = tick.force_obstacles, tick.force_virtual
-        return Feedback(
-            seq=self.seq["feedback"],
-            stamp=now,
-            cmd_seq=c.seq if c is not None else -1,
-            cmd_stamp=c.stamp if c is not None else 0.0,
-            force=(fo[0] + fv[0], fo[1] + fv[1]) if tick.enabled else (0.0, 0.0),
-            force_obstacles=fo,
-            force_virtual=fv,
-        )
+    def _next(self, stream: str) -> int:
+        self.seq[stream] += 1
+        return self.seq[stream]
 
     def _state_msg(self, now: float, tick: Tick, controller: str) -> State:
-        self.seq["state"] += 1
-        r = self.robot
-        fo, fv = tick.force_obstacles, tick.force_virtual
-        return State(
-            seq=self.seq["state"],
-            stamp=now,
-            pose=tick.pose,
-            wheel_speeds=tick.wheel_speeds,
-            speed=tick.speed,
-            ref_point=tick.y,
-            target=tick.target,
-            L=tick.L,
-            mode=self.mode,
-            stop_reason=self.last_reason,
-            contacts=r.contacts,
-            min_clearance=min(r.min_clearance, 1e3),
-            virtual_obstacle=tick.virtual_obstacle,
-            locked=tick.locked,
-            force=(fo[0] + fv[0], fo[1] + fv[1]),
-            controller=controller,
-            rejects=self.rejects.snapshot(),
-            overruns=self.loop.overruns,
-            loop_hz=self.loop.rate_hz,
-        )
-
-    def _scan_msg(self, now: float) -> Scan:
-        self.seq["scan"] += 1
-        r = self.robot
-        lp = self.config.sim.laser
-        angles = r.laser.angles
-        return Scan(
-            seq=self.seq["scan"],
-            stamp=now,
-            angle_min=float(angles[0]),
-            angle_increment=float(angles[1] - angles[0]),
-            range_max=lp.range_max,
-            ranges=tuple(float(x) for x in r.scan_ranges.tolist()),
-            pose=r.scan_pose,
-            particles=tuple((float(p[0]), float(p[1])) for p in r.particles.tolist()),
+        return state_msg(
+            self._next("state"),
+            now,
+            tick,
+            self.robot,
+            self.mode,
+            controller,
+            self.rejects.snapshot(),
+            self.loop.overruns,
+            self.loop.rate_hz,
         )
 
     def _log_status(self, tick: Tick) -> None:
@@ -274,8 +229,8 @@ class SlaveNode:
             "contacts %d | clearance %.2f m | rejects %s",
             self.loop.rate_hz,
             self.loop.overruns,
-            self.mode,
-            f" ({self.last_reason})" if self.last_reason else "",
+            self.mode.mode,
+            f" ({self.mode.reason})" if self.mode.reason else "",
             tick.speed[0],
             math.hypot(
                 tick.force_obstacles[0] + tick.force_virtual[0],
@@ -290,18 +245,8 @@ class SlaveNode:
         """Command zero: brake the robot for the last ticks and tell the master force 0."""
         now = time.monotonic()
         tick = self.robot.step(Command(False, 0.3))
-        zero = Feedback(
-            seq=self.seq["feedback"] + 1,
-            stamp=now,
-            cmd_seq=-1,
-            cmd_stamp=0.0,
-            force=(0.0, 0.0),
-            force_obstacles=(0.0, 0.0),
-            force_virtual=(0.0, 0.0),
-        )
-        fb.put(codec.encode(zero))
-        self.mode = "stopped"
-        self.last_reason = "shutdown"
+        fb.put(codec.encode(feedback_msg(self._next("feedback"), now, tick, None)))  # force 0
+        self.mode = Mode("stopped", "shutdown")
         st.put(codec.encode(self._state_msg(now, tick, "")))
 
 

@@ -23,7 +23,6 @@ Pure math: numpy only, no I/O, no clock. World frame; lengths in m, forces in N,
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 
 import numpy as np
@@ -154,7 +153,6 @@ def _constants(params: RepulsiveParams) -> _Constants:
     return c
 
 
-@functools.lru_cache(maxsize=64)
 def _compute_constants(params: RepulsiveParams) -> _Constants:
     reach = params.margin + params.influence
     c = _Constants(

@@ -224,19 +224,17 @@ class SimRobot:
         # L follows the command even while disabled, so an enable edge does not start with an
         # L step that would drag the robot to re-seat y on ŷ.
         self.look = look = la.plan(self.look, cmd.L, p.lookahead, dt)
-        y = (state.x + look.L * cp, state.y + look.L * sp)
+        L, Ld = look.L, look.L_dot
+        y = (state.x + L * cp, state.y + L * sp)
+        y_dot = ((v + Ld) * cp - L * w * sp, (v + Ld) * sp + L * w * cp)  # = Φη + L̇ e_φ
         if cmd.enable:
             # ŷ moves with L̇ e_φ as y does: changing L (stylus deflection, eq. 19) changes
             # where the robot looks, it must not by itself move the robot.
-            Ld, Ldd = look.L_dot, look.L_ddot
+            Ldd = look.L_ddot
             vel = (cmd.vel[0] + Ld * cp, cmd.vel[1] + Ld * sp)
             acc = (
                 cmd.acc[0] + Ldd * cp - Ld * w * sp,
                 cmd.acc[1] + Ldd * sp + Ld * w * cp,
-            )
-            y_dot = (
-                (v + Ld) * cp - look.L * w * sp,
-                (v + Ld) * sp + look.L * w * cp,
             )
             self.target = tg.step(self.target, vel, acc, y, p.target, dt, y_dot)
             vel_cmd = cmd.vel
@@ -244,10 +242,7 @@ class SimRobot:
             self.target = tg.reset(y)
             vel_cmd = (0.0, 0.0)
 
-        L = look.L
-        ydx = (v + look.L_dot) * cp - L * w * sp
-        ydy = (v + look.L_dot) * sp + L * w * cp
-        fo = repulsive_force_moving(y[0], y[1], ydx, ydy, self.particle_list, p.repulsive)
+        fo = repulsive_force_moving(y[0], y[1], y_dot[0], y_dot[1], self.particle_list, p.repulsive)
         if p.use_virtual_obstacle:
             out_v = vo.step(self.vobs, p0, phi, v, vel_cmd, p.virtual_obstacle)
             self.vobs = out_v.state

@@ -109,17 +109,12 @@ def step(
         engaged = False
     elif not engaged and v <= params.hold_speed:
         engaged = True
-    if engaged:
-        lock = (
-            state.lock
-            if state.engaged
-            else _behind(p0, cp, sp, params.sigma * params.follow_distance)
-        )
-    else:
-        lock = _behind(p0, cp, sp, params.follow_distance)
     follow = _behind(p0, cp, sp, params.follow_distance)
     if not engaged:  # P_v = P_follow, outside the field's reach by construction
-        return VirtualObstacleOutput(VirtualObstacleState(lock, False), follow, w, (0.0, 0.0))
+        return VirtualObstacleOutput(VirtualObstacleState(follow, False), follow, w, (0.0, 0.0))
+    lock = (
+        state.lock if state.engaged else _behind(p0, cp, sp, params.sigma * params.follow_distance)
+    )
     pv = (w * follow[0] + (1.0 - w) * lock[0], w * follow[1] + (1.0 - w) * lock[1])
     f = repulsive_force_moving(p0[0], p0[1], 0.0, 0.0, [pv], params.field)
     return VirtualObstacleOutput(VirtualObstacleState(lock, engaged), pv, w, f)
