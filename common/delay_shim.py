@@ -114,6 +114,13 @@ class DelayShim(Generic[T]):
             t = math.fmod(t, period)
         return t < duration
 
+    def _outage_on(self, now: float) -> bool:
+        """:meth:`in_outage`, anchoring the schedule at the first time seen."""
+        if self.outage is None:
+            return False
+        self.anchor(now)
+        return self.in_outage(now)
+
     @property
     def pending(self) -> int:
         """Payloads in flight (pushed, not yet released or dropped)."""
@@ -143,9 +150,7 @@ class DelayShim(Generic[T]):
     def push(self, payload: T, now: float) -> None:
         """Offer ``payload`` to the link at time ``now`` (s)."""
         self.pushed += 1
-        if self.outage is not None:
-            self.anchor(now)
-        if now < self._cut_until or (self.outage is not None and self.in_outage(now)):
+        if now < self._cut_until or self._outage_on(now):
             self.cut_dropped += 1
             return
         if self.loss > 0.0 and self._rng.random() < self.loss:
@@ -165,9 +170,7 @@ class DelayShim(Generic[T]):
         """Every payload whose release time is ≤ ``now``, in release order."""
         out: list[T] = []
         fifo, heap = self._fifo, self._heap
-        if self.outage is not None:
-            self.anchor(now)
-        if self.outage is not None and (fifo or heap) and self.in_outage(now):
+        if self._outage_on(now) and (fifo or heap):
             self.cut_dropped += self.pending  # what was in flight when the outage began
             fifo.clear()
             heap.clear()

@@ -13,6 +13,8 @@ import math
 from collections.abc import Sequence
 from typing import Final, NamedTuple
 
+from scipy.signal import find_peaks
+
 from common.messages import Feedback
 from master.core import MasterTick
 
@@ -87,27 +89,6 @@ class Response(NamedTuple):
     """Largest |F| over the last ``late`` seconds of the hold [N]."""
 
 
-def prominences(x: Sequence[float]) -> list[float]:
-    """Prominence of each strict local maximum of ``x`` (its height above the higher of the
-    two lowest points between it and a higher sample on either side, or the ends)."""
-    out = []
-    n = len(x)
-    for i in range(1, n - 1):
-        if not (x[i] > x[i - 1] and x[i] >= x[i + 1]):
-            continue
-        left = right = x[i]
-        j = i - 1
-        while j >= 0 and x[j] <= x[i]:
-            left = min(left, x[j])
-            j -= 1
-        j = i + 1
-        while j < n and x[j] <= x[i]:
-            right = min(right, x[j])
-            j += 1
-        out.append(x[i] - max(left, right))
-    return out
-
-
 def response(
     t: Sequence[float],
     force: Sequence[float],
@@ -125,5 +106,5 @@ def response(
     hold = [f for ti, f in zip(t, force, strict=True) if start <= ti <= hold_end]
     tail = [f for ti, f in zip(t, force, strict=True) if hold_end - late <= ti <= hold_end]
     tail = tail or hold[-1:]
-    bounces = sum(1 for p in prominences(hold) if p >= prominence)
+    bounces = len(find_peaks(hold, prominence=prominence)[0])
     return Response(max(hold), bounces, max(tail) - min(tail), max(tail))

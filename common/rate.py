@@ -121,17 +121,6 @@ class RateLoop:
         """Restart the deadline grid at the next :meth:`wait` (e.g. after a deliberate pause)."""
         self._t0 = None
 
-    def shift(self, offset_s: float) -> None:
-        """Move the deadline grid by ``offset_s`` [s] (positive: later), e.g. to phase-lock.
-
-        Only the next period is stretched or shortened; ``|offset_s|`` must stay below half a
-        period so that the shortened period never counts as an overrun.
-        """
-        if not abs(offset_s) < 0.5 * self.period_s:
-            raise ConfigError(f"shift {offset_s!r} s outside ±half the period {self.period_s} s")
-        if self._t0 is not None:
-            self._t0 += offset_s
-
     @property
     def next_deadline(self) -> float | None:
         """Clock time of the next deadline, s, or None before the first tick."""

@@ -215,14 +215,8 @@ class Scenario:
     def with_passivity(self, enabled: bool) -> Scenario:
         """A copy with the passivity controllers of both sides on or off (docs/passivity.md);
         the observers always run."""
-        m, sim = self.master, self.slave.sim
-        master = dataclasses.replace(m, passivity=dataclasses.replace(m.passivity, enabled=enabled))
-        sim = dataclasses.replace(
-            sim, passivity=dataclasses.replace(sim.passivity, enabled=enabled)
-        )
-        return dataclasses.replace(
-            self, master=master, slave=dataclasses.replace(self.slave, sim=sim)
-        )
+        slave = dataclasses.replace(self.slave, sim=self.slave.sim.with_passivity(enabled))
+        return dataclasses.replace(self, master=self.master.with_passivity(enabled), slave=slave)
 
     def with_duration(self, duration: float) -> Scenario:
         """A copy whose run lasts at most ``duration`` [s] (e.g. shortened for tests)."""

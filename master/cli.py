@@ -29,7 +29,11 @@ from common.errors import ConfigError
 from common.link import ShimParams
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from master.core import MasterParams
+    from master.device import DeviceSample, HapticDevice
+    from master.node import MasterNode
 
 log = logging.getLogger("master")
 
@@ -102,18 +106,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from master.core import MasterParams
-    from master.device import DeviceSample
-    from master.node import MasterNode
     from master.operator import ScriptedHand, load_script, shipped_script, step_with_hand
     from master.sim_omni import SimulatedOmni
     from slave.node import install_signal_handlers
 
     params = load(args.config, MasterParams) if args.config else MasterParams()
     if args.no_passivity:
-        import dataclasses
-
-        off = dataclasses.replace(params.passivity, enabled=False)
-        params = dataclasses.replace(params, passivity=off)
+        params = params.with_passivity(False)
     if args.print_config:
         from common.config import to_toml
 
@@ -133,28 +132,37 @@ def run(args: argparse.Namespace) -> int:
     def done() -> bool:
         return hand.done(omni.t)
 
-    zcfg = zenoh_config_from_args(args, listens_by_default=False)
     log.info("operator script %s (%.1f s)", path.name, hand.duration)
     stop = threading.Event()
     install_signal_handlers(stop)
-    node = MasterNode(
+    return make_node(args, params, omni, step, done).run(stop)
+
+
+def make_node(
+    args: argparse.Namespace,
+    params: MasterParams,
+    device: HapticDevice,
+    step: Callable[[float], DeviceSample],
+    done: Callable[[], bool] | None = None,
+) -> MasterNode:
+    """The master daemon for ``device`` with the link, shim and fault options of ``args``."""
+    from master.node import MasterNode
+
+    return MasterNode(
         params,
-        omni,
+        device,
         step,
-        zcfg,
+        zenoh_config_from_args(args, listens_by_default=False),
         robot_id=args.robot,
         shim=shim_from_args(args, ShimParams(), seed=args.seed),
         realtime=args.realtime,
         done=done,
         inject_fault=args.inject_fault,
     )
-    return node.run(stop)
 
 
 def run_viser(args: argparse.Namespace, params: MasterParams) -> int:
     """``--device viser``: the operator UI and the browser stylus, until Ctrl-C / SIGTERM."""
-    from master.device import DeviceSample
-    from master.node import MasterNode
     from master.ui import OperatorUI
     from master.ui_link import UiLink
     from master.viser_stylus import ViserStylus
@@ -166,7 +174,6 @@ def run_viser(args: argparse.Namespace, params: MasterParams) -> int:
     if not 1.0 <= args.ui_rate <= 60.0:
         raise ConfigError(f"--ui-rate {args.ui_rate} must be in [1, 60] Hz")
     data = load_map(world_path(args.world))
-    zcfg = zenoh_config_from_args(args, listens_by_default=False)
     stop = threading.Event()
     install_signal_handlers(stop)
     with OperatorUI(
@@ -182,16 +189,7 @@ def run_viser(args: argparse.Namespace, params: MasterParams) -> int:
         def step(dt: float) -> DeviceSample:
             return stylus.read()
 
-        node = MasterNode(
-            params,
-            stylus,
-            step,
-            zcfg,
-            robot_id=args.robot,
-            shim=shim_from_args(args, ShimParams(), seed=args.seed),
-            realtime=args.realtime,
-            inject_fault=args.inject_fault,
-        )
+        node = make_node(args, params, stylus, step)
         UiLink(node, ui, stylus, facts_path=args.ui_facts)
         print(f"operator UI: open {ui.url} (map {data.name})", flush=True)
         return node.run(stop)

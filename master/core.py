@@ -51,6 +51,12 @@ class MasterParams:
     def __post_init__(self) -> None:
         validate(self, "")
 
+    def with_passivity(self, enabled: bool) -> MasterParams:
+        """A copy with the passivity controller on or off (the observers always run)."""
+        return dataclasses.replace(
+            self, passivity=dataclasses.replace(self.passivity, enabled=enabled)
+        )
+
 
 class MasterTick(NamedTuple):
     sample: DeviceSample
@@ -96,7 +102,6 @@ class MasterCore:
         self.device_port = pv.ONE_PORT
         self._received_at = math.nan
         self._damped = False  # the renderer holds a damped copy of last_force_world
-        self._out: Vec3 = (0.0, 0.0, 0.0)
         self._last_t: float | None = None
 
     def feedback(self, force_world: Vec2, received_at: float, energy_in: float = 0.0) -> None:
@@ -127,7 +132,7 @@ class MasterCore:
             mapped = MappedCommand(False, mapped.L, (0.0, 0.0), (0.0, 0.0))
         dt = self._dt(now)
         self._channel_step(mapped.vel, dt)
-        force = self._device_step(self.renderer.output(now, self.engaged), sample.velocity, dt)
+        force = self._device_step(now, sample.velocity, dt)
         self.device.render(force)
         return MasterTick(
             sample, mapped, self.engaged, force, self.channel.energy_in, self.passivity()
@@ -164,37 +169,37 @@ class MasterCore:
             self.renderer.update_feedback((fx, fy), self._received_at)
             self._damped = out.coef > 0.0
 
-    def _device_step(self, force: Vec3, velocity: Vec3, dt: float) -> Vec3:
-        """Device one-port: book −f·ḋ; with ``device_control``, damp f if E would go < 0
-        (only while engaged and the renderer renders a force; |f| ≤ max_force and the
-        change per tick within the renderer's impulse limit, which delays the damper)."""
+    def _device_step(self, now: float, velocity: Vec3, dt: float) -> Vec3:
+        """Render this tick's force and book it on the device one-port (power −f·ḋ).
+
+        With ``device_control`` the damper ``f ← f − α ḋ`` (α capped so |f| ≤ max_force)
+        acts on the renderer's target, before its impulse limit: what reaches the device,
+        and what the renderer reports, stays within both limits (the limit delays it).
+        """
         p = self.params.passivity
-        port = self.device_port
-        p_out = pv.dot(force, velocity)
-        n2 = pv.dot(velocity, velocity)
-        active = p.enabled and p.device_control and self.engaged and force != (0.0, 0.0, 0.0)
-        alpha = pv.damping(port, p_out, n2, dt, p.min_norm) if active else 0.0
-        target = force
-        if alpha > 0.0:
-            alpha = min(alpha, pv.max_gain(force, velocity, self.params.render.max_force))
-            target = (
-                force[0] - alpha * velocity[0],
-                force[1] - alpha * velocity[1],
-                force[2] - alpha * velocity[2],
+        self._alpha_device = 0.0
+        undamped = math.nan  # power out of the target before the damper [W]
+        n2 = velocity[0] * velocity[0] + velocity[1] * velocity[1] + velocity[2] * velocity[2]
+
+        def damp(target: Vec3) -> Vec3:
+            nonlocal undamped
+            if target == (0.0, 0.0, 0.0):
+                return target
+            undamped = pv.dot(target, velocity)
+            alpha = pv.damping(self.device_port, undamped, n2, dt, p.min_norm)
+            if alpha <= 0.0:
+                return target
+            alpha = min(alpha, pv.max_gain(target, velocity, self.params.render.max_force))
+            self._alpha_device = alpha
+            return (
+                target[0] - alpha * velocity[0],
+                target[1] - alpha * velocity[1],
+                target[2] - alpha * velocity[2],
             )
-        out = _step_limited(self._out, target, self.params)
-        p_final = pv.dot(out, velocity)
-        self.device_port = pv.book(port, p_final, dt, max(0.0, (p_out - p_final) * dt))
-        self._out, self._alpha_device = out, alpha
+
+        active = p.enabled and p.device_control and self.engaged
+        out = self.renderer.output(now, self.engaged, damp if active else None)
+        p_out = pv.dot(out, velocity)
+        removed = max(0.0, (undamped - p_out) * dt) if self._alpha_device > 0.0 else 0.0
+        self.device_port = pv.book(self.device_port, p_out, dt, removed)
         return out
-
-
-def _step_limited(previous: Vec3, target: Vec3, params: MasterParams) -> Vec3:
-    """``target`` reached from ``previous`` by at most the renderer's ``max_step`` [N]."""
-    d = (target[0] - previous[0], target[1] - previous[1], target[2] - previous[2])
-    n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    step = params.render.max_step
-    if n <= step:
-        return target
-    s = step / n
-    return (previous[0] + d[0] * s, previous[1] + d[1] * s, previous[2] + d[2] * s)

@@ -17,6 +17,7 @@ The output is always finite, ``|F| ≤ max_force`` and ``|F(n) − F(n−1)| ≤
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from common.config import param, validate
@@ -166,11 +167,14 @@ class ForceRenderer:
             return 1.0
         return min(1.0, max(0.0, (now - self._ramp_start) / p.engage_ramp))
 
-    def output(self, now: float, engaged: bool) -> Vec3:
+    def output(
+        self, now: float, engaged: bool, adjust: Callable[[Vec3], Vec3] | None = None
+    ) -> Vec3:
         """The device force [N, device frame] for the tick at ``now`` [s].
 
         ``engaged`` is the deadman state; call once per servo tick (the impulse limit is per
-        call).
+        call). ``adjust`` (e.g. the device's passivity damper) may change the target force
+        before the impulse limit and the clamp, which still bound what it returns.
         """
         p = self.params
         if math.isfinite(now):
@@ -183,6 +187,8 @@ class ForceRenderer:
             self._was_stale = stale
             level = fresh * self._engage(now, engaged)
             target = _scaled(self._force, level)
+            if adjust is not None:
+                target = adjust(target)
         else:
             self._nonfinite += 1
             self.fault()

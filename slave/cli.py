@@ -78,8 +78,7 @@ def build(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     cfg = load(args.config, SlaveConfig) if args.config else SlaveConfig()
     cfg = dataclasses.replace(cfg, shim=shim_from_args(args, cfg.shim))
     if args.no_passivity:
-        off = dataclasses.replace(cfg.sim.passivity, enabled=False)
-        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, passivity=off))
+        cfg = dataclasses.replace(cfg, sim=cfg.sim.with_passivity(False))
     data = load_map(world_path(args.world))
     world = World(data, cfg.sim.robot)
     pose, why = start_pose(world, args.pose)

@@ -198,7 +198,7 @@ class SlaveNode:
             now = time.monotonic()
             if now >= freeze_at:
                 freeze_at = math.inf
-                self.robot.laser_ticks = 2**62  # no sweep starts again: the laser is frozen
+                self.robot.freeze_laser()
                 log.warning("fault injected: laser frozen, no new scans from now on")
             while self.tokens:
                 sup.token(*self.tokens.popleft())

@@ -82,6 +82,12 @@ class SimParams:
     def __post_init__(self) -> None:
         validate(self, "sim.")
 
+    def with_passivity(self, enabled: bool) -> SimParams:
+        """A copy with the passivity controller on or off (the observers always run)."""
+        return dataclasses.replace(
+            self, passivity=dataclasses.replace(self.passivity, enabled=enabled)
+        )
+
 
 class Command(NamedTuple):
     """A validated operator command (world frame)."""
@@ -161,6 +167,11 @@ class SimRobot:
         self.force_sent: Vec2 = (0.0, 0.0)
         """F_s of the last tick's feedback (F_o + F_v while enabled) [N, world]"""
         self.reset(start)
+
+    def freeze_laser(self) -> None:
+        """Fault injection (``--inject-fault laser-freeze``): no new scan from now on (a sweep
+        already running still completes); perception keeps the last scan's particles."""
+        self.laser_ticks = 2**62
 
     def reset(self, pose: Pose) -> None:
         """Put the robot at rest at ``pose`` (x [m], y [m], φ [rad])."""

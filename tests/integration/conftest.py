@@ -11,6 +11,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 import zenoh
@@ -19,6 +20,8 @@ from common import codec
 from common.keys import Keys
 from common.messages import Feedback, State
 from common.zenoh_config import make_config
+
+T = TypeVar("T")
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -77,21 +80,32 @@ class Observer:
         self.feedback: list[tuple[float, Feedback]] = []
         self.cond = threading.Condition()
         self.subs = [
-            self.session.declare_subscriber(self.keys.state, self._on_state),
-            self.session.declare_subscriber(self.keys.feedback, self._on_feedback),
+            self.session.declare_subscriber(
+                self.keys.state, self.recorder(codec.decode_state, self.states)
+            ),
+            self.session.declare_subscriber(
+                self.keys.feedback, self.recorder(codec.decode_feedback, self.feedback)
+            ),
         ]
 
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        st = codec.decode_state(sample.payload.to_bytes())
-        with self.cond:
-            self.states.append((time.monotonic(), st))
-            self.cond.notify_all()
+    def recorder(
+        self, decode: Callable[[bytes], T], into: list[tuple[float, T]], *, skip_bad: bool = False
+    ) -> Callable[[zenoh.Sample], None]:
+        """A subscriber callback appending (arrival time, decoded message) to ``into`` and
+        waking :meth:`wait_for`; ``skip_bad`` ignores payloads that do not decode."""
 
-    def _on_feedback(self, sample: zenoh.Sample) -> None:
-        fb = codec.decode_feedback(sample.payload.to_bytes())
-        with self.cond:
-            self.feedback.append((time.monotonic(), fb))
-            self.cond.notify_all()
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = decode(sample.payload.to_bytes())
+            except Exception:
+                if skip_bad:
+                    return
+                raise
+            with self.cond:
+                into.append((time.monotonic(), msg))
+                self.cond.notify_all()
+
+        return on_sample
 
     def wait_for(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
         """Wait until ``pred()`` holds (checked whenever a message arrives)."""

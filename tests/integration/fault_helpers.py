@@ -69,41 +69,27 @@ class FaultObserver(Observer):
         self.scans: list[tuple[float, Scan]] = []
         self.cmds: list[tuple[float, Cmd]] = []
         self.status: list[tuple[float, MasterStatus]] = []
-        self.subs.append(self.session.declare_subscriber(self.keys.scan, self._on_scan))
+        self.subs.append(
+            self.session.declare_subscriber(
+                self.keys.scan, self.recorder(codec.decode_scan, self.scans)
+            )
+        )
         self.master_session: zenoh.Session | None = None
 
     def watch_master(self, master_ep: str) -> None:
         self.master_session = ms = zenoh.open(make_config("peer", listen=[], connect=[master_ep]))
         self.subs += [
-            ms.declare_subscriber(self.keys.cmd, self._on_cmd),
-            ms.declare_subscriber(status_key(self.keys), self._on_status),
+            # the fault tests put garbage on cmd too
+            ms.declare_subscriber(
+                self.keys.cmd, self.recorder(codec.decode_cmd, self.cmds, skip_bad=True)
+            ),
+            ms.declare_subscriber(status_key(self.keys), self.recorder(decode_status, self.status)),
         ]
 
     def close(self) -> None:
         super().close()
         if self.master_session is not None:
             self.master_session.close()
-
-    def _on_scan(self, sample: zenoh.Sample) -> None:
-        scan = codec.decode_scan(sample.payload.to_bytes())
-        with self.cond:
-            self.scans.append((time.monotonic(), scan))
-            self.cond.notify_all()
-
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
-        try:
-            cmd = codec.decode_cmd(sample.payload.to_bytes())
-        except Exception:  # the fault tests put garbage on cmd too
-            return
-        with self.cond:
-            self.cmds.append((time.monotonic(), cmd))
-            self.cond.notify_all()
-
-    def _on_status(self, sample: zenoh.Sample) -> None:
-        st = decode_status(sample.payload.to_bytes())
-        with self.cond:
-            self.status.append((time.monotonic(), st))
-            self.cond.notify_all()
 
     def states_since(self, t: float) -> list:  # type: ignore[type-arg]
         with self.cond:

@@ -70,10 +70,17 @@ def start_slave(procs, endpoint: str, *extra: str) -> Proc:  # type: ignore[no-u
 
 
 def start_master(  # type: ignore[no-untyped-def]
-    procs, endpoint: str, path: Path, obs: FaultObserver, *extra: str
+    procs,
+    endpoint: str,
+    path: Path,
+    obs: FaultObserver,
+    *extra: str,
+    zenoh_file: Path | None = None,
 ) -> Proc:
-    """A real master connecting to ``endpoint``; ``obs`` also listens to its cmd and status."""
-    zcfg, master_ep = master_zenoh_config(path.with_suffix(".json5"), endpoint)
+    """A real master running script ``path``, connecting to ``endpoint``; ``obs`` also listens
+    to its cmd and status. Its zenoh config is written to ``zenoh_file`` (default: beside
+    ``path``)."""
+    zcfg, master_ep = master_zenoh_config(zenoh_file or path.with_suffix(".json5"), endpoint)
     proc = procs(
         "master",
         "--device",
@@ -702,22 +709,11 @@ def test_clean_shutdown_under_load_20_times_exits_fast_and_sends_zero_last(
         pairs = []
         for k in range(2):
             ep = f"tcp/127.0.0.1:{free_port()}"
-            slave = procs(
-                "slave", "--world", "office", "--pose", OPEN_ROOM, "--listen", ep, name="slave"
-            )
+            slave = start_slave(procs, ep)
             obs = FaultObserver(ep)
-            zcfg, master_ep = master_zenoh_config(tmp_path / f"m{round_}-{k}.json5", ep)
-            master = procs(
-                "master",
-                "--device",
-                "sim",
-                "--script",
-                str(path),
-                "--zenoh-config",
-                str(zcfg),
-                name="master",
+            master = start_master(
+                procs, ep, path, obs, zenoh_file=tmp_path / f"m{round_}-{k}.json5"
             )
-            obs.watch_master(master_ep)
             pairs.append((slave, master, obs))
         try:
             for _, _, obs in pairs:

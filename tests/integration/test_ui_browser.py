@@ -388,6 +388,18 @@ def drive_forward(st: Stack, p: Page, speed: float = 0.2) -> float:
     return t0
 
 
+def assert_brakes_within(st: Stack, t: float, within: float) -> None:
+    """The slave's first state after ``t`` [s, monotonic] that is not driving came at most
+    ``within`` [s] later (waits for the states that show it)."""
+    st.observer.wait_for(
+        lambda: bool(st.states_since(t + within)), 2.0, f"states {within} s after {t}"
+    )
+    brake = next((s for s in st.states_since(t) if s.mode != "driving"), None)
+    assert brake is not None and brake.stamp - t <= within, (
+        f"the slave still drove {within} s after {t}: {brake}"
+    )
+
+
 def wait_stopped(st: Stack, what: str, timeout: float = 5.0) -> None:
     st.observer.wait_for(
         lambda: st.state().mode in ("stopped", "idle") and abs(st.state().speed[0]) < 1e-3,
@@ -496,15 +508,8 @@ def test_estop_stops_the_robot_within_200_ms_and_latches_until_reset(
         wait_until(lambda: st.event_time("estop", p2.cid) is not None, "the E-stop at the master")
         t_estop = st.event_time("estop", p2.cid)
         assert t_estop is not None and t_estop > t0
-        st.observer.wait_for(
-            lambda: bool(st.states_since(t_estop + 0.2)), 2.0, "states after the E-stop"
-        )
-        after = st.states_since(t_estop)
-        first_brake = next((s for s in after if s.mode != "driving"), None)
-        assert first_brake is not None and first_brake.stamp - t_estop <= 0.2, (
-            f"the slave still drove 200 ms after E-STOP: {first_brake}"
-        )
-        v0 = after[0].speed[0]
+        assert_brakes_within(st, t_estop, 0.2)
+        v0 = st.states_since(t_estop)[0].speed[0]
         wait_stopped(st, "the robot at rest after the E-stop", timeout=v0 / 0.6 + 2.0)
         # Still pushing forward: nothing moves while the E-stop is latched.
         t_rest = time.monotonic()
@@ -581,9 +586,7 @@ def test_closing_the_controlling_tab_stops_the_robot(
     t_lost = st.event_time("control_lost", p.cid)
     assert t_lost is not None
     assert st.control()["controller"] is None and not st.control()["deadman"]
-    st.observer.wait_for(lambda: bool(st.states_since(t_lost + 0.2)), 2.0, "states after")
-    first_brake = next((s for s in st.states_since(t_lost) if s.mode != "driving"), None)
-    assert first_brake is not None and first_brake.stamp - t_lost <= 0.2, first_brake
+    assert_brakes_within(st, t_lost, 0.2)
     wait_stopped(st, "the robot at rest after the tab closed")
     assert "control released" in st.master.output()
 
@@ -604,8 +607,7 @@ def test_a_frozen_tab_releases_the_deadman(
         assert lapse is not None and lapse > t_freeze, "the heartbeat did not lapse"
         assert st.event_time("disconnect", p.cid) is None  # still connected: not a tab close
         assert lapse - t_freeze < 0.5 + 0.4  # heartbeat_s + one probe period and a round trip
-        first_brake = next((s for s in st.states_since(t_freeze) if s.mode != "driving"), None)
-        assert first_brake is not None and first_brake.stamp - t_freeze < 0.5 + 0.3, first_brake
+        assert_brakes_within(st, t_freeze, 0.5 + 0.3)
         wait_stopped(st, "the robot at rest after the freeze")
         # The page is back, the stylus still held: the deadman stays released.
         t_back = time.monotonic()

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
+import math
+
 from master.core import MasterCore, MasterParams
 from master.device import DeviceSample, Vec3
 
@@ -64,3 +67,38 @@ def test_force_reaches_the_device_bounded_and_fades_when_stale() -> None:
         t += 0.001
         core.tick(t, sample(t, True), True)
     assert dev.rendered[-1] == (0.0, 0.0, 0.0)
+
+
+def run_pushed_back(device_control: bool) -> tuple[MasterCore, list[Vec3]]:
+    """3 s engaged against a steady world force while the stylus yields along the rendered
+    force at 5 cm/s: the device hands energy to the operator (one-port E falls)."""
+    from common.passivity import PassivityParams
+
+    params = MasterParams(passivity=PassivityParams(device_control=device_control))
+    dev = FakeDevice()
+    core = MasterCore(dev, params)
+    core.tick(0.0, sample(0.0, False), True)
+    vel: Vec3 = (0.0, 0.0, 0.0)
+    for i in range(3000):
+        t = 0.001 * (i + 1)
+        core.feedback((0.0, -20.0), t)
+        s = DeviceSample(t=t, position=(0.0, 0.0, 0.0), velocity=vel, deadman=True)
+        f = core.tick(t, s, True).device_force
+        n = math.sqrt(sum(c * c for c in f))
+        vel = tuple(0.05 * c / n for c in f) if n > 0.0 else (0.0, 0.0, 0.0)  # type: ignore[assignment]
+    return core, dev.rendered
+
+
+def test_device_damper_keeps_the_one_port_passive_within_the_device_limits() -> None:
+    free, _ = run_pushed_back(device_control=False)
+    assert free.device_port.observed < -0.01  # observed only: the operator gains energy
+    assert free.device_port.dissipated == 0.0
+    core, rendered = run_pushed_back(device_control=True)
+    assert core.device_port.observed >= -1e-9
+    assert core.device_port.dissipated > 0.0
+    limits = core.params.render
+    norms = [math.sqrt(sum(c * c for c in f)) for f in rendered]
+    assert max(norms) <= limits.max_force + 1e-9
+    steps = [math.dist(a, b) for a, b in itertools.pairwise(rendered)]
+    assert max(steps) <= limits.max_step + 1e-9
+    assert core.renderer.last_output == rendered[-1]  # what the status reports is what was rendered

@@ -151,3 +151,23 @@ def test_delayed_channel_generates_energy_and_the_controller_removes_it() -> Non
     assert min(off) < -0.05  # the delayed spring feeds energy back: W goes well negative
     on = run_channel(100, ON)
     assert min(on) >= -1e-9
+
+
+def test_response_counts_prominent_force_peaks_during_the_hold() -> None:
+    from common.passivity_log import response
+
+    t = [0.001 * i for i in range(8000)]
+    # a push from t = 1 s: three bounces (prominence 3.5, 2.5, 1.5 N), a ripple, then steady
+    force = [
+        0.0
+        if ti < 1.0
+        else 3.0
+        + (2.0 * math.sin(2 * math.pi * (ti - 1.0)) * max(0.0, 1.0 - (ti - 1.0) / 4.0))
+        + 0.05 * math.sin(40 * ti)
+        for ti in t
+    ]
+    r = response(t, force, hold_end=7.0)
+    assert r.bounces == 3
+    assert r.peak == pytest.approx(max(force), abs=1e-9)
+    assert r.late_swing < 0.2 and r.late_peak < r.peak
+    assert response(t, [0.0] * len(t), 7.0).bounces == 0
