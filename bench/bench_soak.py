@@ -229,8 +229,16 @@ def main() -> int:
         watch.close()
     skip = 60.0 if seconds >= 300.0 else 30.0
     st, ms = watch.state, watch.status
-    rejected = sum(st.rejects.values()) if st else 0
-    print(f"garbage sent {garbage}, counted by the slave {rejected}")
+    rejects = dict(st.rejects) if st else {}
+    superseded = rejects.pop("superseded", 0)
+    rejected = sum(n for r, n in rejects.items() if r not in ("stale_seq", "foreign_session"))
+    # garbage older than a valid command of the same tick is superseded unread (slave.intake)
+    print(
+        f"garbage sent {garbage}, counted malformed by the slave {rejected} "
+        f"(+ {superseded} superseded unread, master commands included)"
+    )
+    if not rejected <= garbage <= rejected + superseded:
+        failed.append(f"garbage {garbage} not accounted for ({rejected} + {superseded})")
     for k in procs:
         slope = slope_mb_per_h(rss[k], skip)
         first, last = rss[k][0][1], rss[k][-1][1]

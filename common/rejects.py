@@ -44,21 +44,36 @@ class RejectCounter:
         self._last_log: dict[str, float] = {}
         self._suppressed: dict[str, int] = {}
 
-    def count(self, reason: str, detail: str = "", now: float | None = None) -> None:
-        """Count one reject of ``reason``; log it unless this reason logged < interval_s ago."""
+    def count(
+        self,
+        reason: str,
+        detail: str = "",
+        now: float | None = None,
+        *,
+        n: int = 1,
+        level: int = logging.WARNING,
+    ) -> None:
+        """Count ``n`` rejects of ``reason``; log them (at ``level``) unless this reason
+        logged less than ``interval_s`` ago."""
         t = self._clock() if now is None else now
         with self._lock:
-            total = self._counts.get(reason, 0) + 1
+            total = self._counts.get(reason, 0) + n
             self._counts[reason] = total
             last = self._last_log.get(reason)
             if last is not None and t - last < self.interval_s:
-                self._suppressed[reason] = self._suppressed.get(reason, 0) + 1
+                self._suppressed[reason] = self._suppressed.get(reason, 0) + n
                 return
             suppressed = self._suppressed.pop(reason, 0)
             self._last_log[reason] = t
         more = f", {suppressed} more suppressed" if suppressed else ""
-        self._log.warning(
-            "rejected %s (%s): %s [%d so far%s]", self.what, reason, detail or "-", total, more
+        self._log.log(
+            level,
+            "rejected %s (%s): %s [%d so far%s]",
+            self.what,
+            reason,
+            detail or "-",
+            total,
+            more,
         )
 
     def reject(self, error: ProtocolError, now: float | None = None) -> None:

@@ -1,10 +1,12 @@
 """The slave daemon: one robot in one world, on Zenoh, at a fixed rate.
 
-Threads: Zenoh's callback threads decode and validate incoming commands (rejects are
-counted there, so a flood of garbage costs the loop nothing) and queue the valid ones; the
-main thread runs the 1 kHz loop: drain the queue through the :class:`Supervisor`, step the
-:class:`SimRobot`, publish ``feedback`` every tick, ``state`` at 50 Hz and ``scan`` at the
-laser rate. Latest command wins: the queue is drained completely every tick.
+Commands arrive in a Zenoh ring channel: Zenoh's own threads queue the samples without
+entering Python (a 10 kHz flood costs no GIL hand-offs), and the ring keeps only the newest
+:data:`CMD_RING` of them. The main thread runs the 1 kHz loop: drain the ring and hand the
+tick's arrivals to :func:`slave.intake.take_newest` (latest command wins: the newest valid
+one is offered to the :class:`Supervisor`, older ones are counted ``superseded`` unread),
+step the :class:`SimRobot`, publish ``feedback`` every tick, ``state`` at 50 Hz and
+``scan`` at the laser rate.
 """
 
 from __future__ import annotations
@@ -18,18 +20,19 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 import zenoh
 
 from common import SCHEMA_VERSION, __version__, codec
 from common.config import param, validate
-from common.errors import ProtocolError
 from common.keys import Keys
 from common.link import Link, ShimParams
-from common.messages import Cmd, Info, State
+from common.messages import Info, State
 from common.rate import RateLoop, prepare_loop
 from common.rejects import RejectCounter
 from common.zenoh_config import open_session
+from slave.intake import take_newest
 from slave.messages_out import (
     Mode,
     command_for,
@@ -44,7 +47,12 @@ from slave.world import World
 
 log = logging.getLogger("slave")
 
-MAX_QUEUED_CMDS = 256
+CmdSubscriber = zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]
+CMD_RING = 128
+"""Commands the ring channel holds between two ticks; older ones are overwritten unseen.
+
+128 is 12 ms of a 10 kHz flood (the loop drains it every 1 ms), and bounds what the ring can
+pin to 128 × the transport's 256 KiB message limit = 32 MiB."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -89,29 +97,22 @@ class SlaveNode:
         self.supervisor = Supervisor(config.safety)
         self.rejects = RejectCounter("cmd")
         self.zenoh_config = zenoh_config
-        self.queue: collections.deque[tuple[Cmd, float]] = collections.deque(maxlen=MAX_QUEUED_CMDS)
         self.tokens: collections.deque[tuple[str, bool]] = collections.deque()
         self.loop = RateLoop(config.sim.dt, spin_s=min(config.spin_s, config.sim.dt))
         self.seq = {"feedback": 0, "state": 0, "scan": 0}
         self.mode = Mode("idle", "no_master")
         self.link = Link(config.shim.make())
 
-    # --- Zenoh callbacks (other threads) ---------------------------------------------------
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
-        now = time.monotonic()
-        if not self.link.receiving(now):
-            return  # a scheduled outage (--outage) cuts the link both ways
-        payload = sample.payload
-        if len(payload) > codec.MAX_BYTES[Cmd]:
-            self.rejects.count("too_large", f"{len(payload)} B", now)
-            return
-        try:
-            cmd = codec.decode_cmd(payload.to_bytes())
-        except ProtocolError as exc:
-            self.rejects.reject(exc, now)
-            return
-        self.queue.append((cmd, now))
+    # --- commands (loop thread) --------------------------------------------------------------
+    def _drain_cmds(self, cmds: CmdSubscriber, now: float) -> None:
+        """Take every command that arrived since the last tick; the newest valid one acts."""
+        payloads = []
+        while (sample := cmds.try_recv()) is not None:
+            payloads.append(sample.payload)
+        if payloads and self.link.receiving(now):  # an outage (--outage) cuts both ways
+            take_newest(payloads, self.supervisor, self.rejects, now)
 
+    # --- Zenoh callbacks (other threads) ---------------------------------------------------
     def _on_token(self, sample: zenoh.Sample) -> None:
         session = self.keys.session_of(str(sample.key_expr))
         if session is not None:
@@ -149,8 +150,9 @@ class SlaveNode:
             fb = session.declare_publisher(self.keys.feedback, express=True)
             st = session.declare_publisher(self.keys.state)
             sc = session.declare_publisher(self.keys.scan)
-            subs = [
-                session.declare_subscriber(self.keys.cmd, self._on_cmd),
+            cmds = session.declare_subscriber(self.keys.cmd, zenoh.handlers.RingChannel(CMD_RING))
+            subs: list[zenoh.Subscriber[Any]] = [
+                cmds,
                 session.liveliness().declare_subscriber(
                     self.keys.alive_master_all, self._on_token, history=True
                 ),
@@ -165,7 +167,7 @@ class SlaveNode:
                 self.keys.prefix,
             )
             try:
-                self._loop(stop, link, fb, st, sc)
+                self._loop(stop, cmds, link, fb, st, sc)
             finally:
                 self._shutdown(fb, st)
                 queryable.undeclare()
@@ -178,6 +180,7 @@ class SlaveNode:
     def _loop(
         self,
         stop: threading.Event,
+        cmds: CmdSubscriber,
         link: Link,
         fb: zenoh.Publisher,
         st: zenoh.Publisher,
@@ -202,11 +205,7 @@ class SlaveNode:
                 log.warning("fault injected: laser frozen, no new scans from now on")
             while self.tokens:
                 sup.token(*self.tokens.popleft())
-            while self.queue:
-                cmd, rx = self.queue.popleft()
-                reason = sup.offer(cmd, rx)
-                if reason is not None:
-                    self.rejects.count(reason, f"session {cmd.session} seq {cmd.seq}", now)
+            self._drain_cmds(cmds, now)
             decision = sup.decide(now)
             tick = self.robot.step(command_for(decision))
             self._update_mode(decision.drive, decision.stop_reason, tick)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import os
 import signal
 import time
 from pathlib import Path
@@ -227,6 +226,11 @@ def test_delayed_reordered_duplicated_and_replayed_commands_never_apply_twice_or
     m = FakeMaster(endpoint)
     try:
         m.engage()
+        seq0 = m.seq  # the command in force when the mix starts
+        obs.wait_for(lambda: obs.feedback[-1][1].cmd_seq == seq0, 5, "engage echoed")
+        t_echo = time.monotonic()
+        obs.wait_for(lambda: obs.last_state().stamp > t_echo, 5, "a state after the echo")
+        before = obs.last_state().rejects
         t0 = time.monotonic()
         rng = np.random.default_rng(7)
         history: list[bytes] = []  # every payload sent, for replays
@@ -264,28 +268,35 @@ def test_delayed_reordered_duplicated_and_replayed_commands_never_apply_twice_or
             time.sleep(0.002)
         for _, data, seq in held:
             put(data, seq)
+        final = m.make(True, FORWARD)  # newest by seq and by arrival: it must be in force
+        put(codec_encode(final), final.seq)
         expected_stale = 0
         newest = -1
         for seq in sent:
             if seq <= newest:
                 expected_stale += 1
             newest = max(newest, seq)
-        obs.wait_for(
-            lambda: (
-                obs.last_state().rejects.get("stale_seq", 0) >= expected_stale
-                and obs.last_state().stamp > m.last_put + 0.05
-            ),
-            10,
-            "stale commands counted",
-        )
-        rejects = obs.last_state().rejects
-        assert rejects.get("stale_seq", 0) == expected_stale, (rejects, expected_stale)
+        obs.wait_for(lambda: obs.last_state().stamp > m.last_put + 0.05, 10, "a state after")
+        after = obs.last_state().rejects
+        stale = after.get("stale_seq", 0) - before.get("stale_seq", 0)
+        superseded = after.get("superseded", 0) - before.get("superseded", 0)
         with obs.cond:
             fbs = sorted((f for t, f in obs.feedback if t > t0), key=lambda f: f.seq)
+        assert np.all(np.diff([f.seq for f in fbs]) == 1), "a feedback went missing"
         echoes = [f.cmd_seq for f in fbs]
         assert all(b >= a for a, b in itertools.pairwise(echoes))  # never backward
-        assert echoes[-1] == newest  # the newest one is the one in force
-        print(f"{len(sent)} puts, {expected_stale} stale/duplicate/replayed rejected exactly")
+        assert echoes[-1] == newest == final.seq  # the newest one is the one in force
+        # Every put is accounted for exactly once: applied (echoed in its tick's feedback),
+        # rejected stale (it was the newest of its tick but not newer than one applied), or
+        # superseded unread (a newer one arrived in the same tick). Anything applied twice
+        # or backward would break the sum.
+        applied = {e for e in echoes if e > seq0}
+        assert len(applied) + stale + superseded == len(sent), (len(applied), stale, superseded)
+        assert 0 < stale <= expected_stale
+        print(
+            f"{len(sent)} puts: {len(applied)} applied, {stale} stale, {superseded} superseded "
+            f"({expected_stale} not newer than one sent before)"
+        )
     finally:
         m.close()
 
@@ -341,14 +352,6 @@ def overrun_rate(obs: FaultObserver, seconds: float) -> float:
 def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
     procs, endpoint: str, obs: FaultObserver
 ) -> None:
-    if (os.cpu_count() or 1) < 4 and os.environ.get("TELEOP_FLOOD_TEST") != "1":
-        # Measured on the 2-core CI box: at 5.7-6.7 kHz, 22 % of the slave's ticks started
-        # more than half a period late (0.3 % idle) and its loop fell to 844 Hz, because
-        # every command is decoded in the subscriber's thread under the GIL. A known
-        # failure there, not a flake: skipped with the reason printed until it is fixed.
-        reason = "fewer than 4 CPUs: a 10 kHz cmd flood slows the slave's loop here (known)"
-        print(f"SKIP: {reason}")
-        pytest.skip(reason)
     start_slave(procs, endpoint)
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     base = overrun_rate(obs, 3.0)
@@ -383,8 +386,9 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         # Budget as the malformed flood: at most 10 points of late ticks over idle
         assert flood <= base + 0.10
         assert s1.loop_hz > 0.9 * base_hz
-        # the slave drains all queued commands each tick and applies only the newest: the
-        # echoed seq moves ahead by about rate/1 kHz ≈ 10 at a time, never back
+        # the slave drains every arrival each tick and applies only the newest (the older
+        # ones are superseded unread): the echoed seq moves ahead by about rate/1 kHz ≈ 10
+        # at a time, never back
         assert steps.min() >= 1 and steps.mean() >= 4
         assert all(b >= a for a, b in itertools.pairwise(echoes))
         assert not {"stale_seq", "foreign_session"} & set(s1.rejects)

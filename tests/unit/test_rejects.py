@@ -74,3 +74,14 @@ def test_counting_from_many_threads_loses_nothing() -> None:
 def test_negative_interval_is_refused() -> None:
     with pytest.raises(ValueError, match="interval_s"):
         RejectCounter(interval_s=-1.0)
+
+
+def test_counts_n_at_once_at_the_level_asked(caplog: pytest.LogCaptureFixture) -> None:
+    rc = RejectCounter("cmd", logger=logging.getLogger(LOGGER), interval_s=1.0)
+    with caplog.at_level(logging.INFO, logger=LOGGER):
+        rc.count("superseded", now=0.0, n=4, level=logging.INFO)
+        rc.count("superseded", now=0.5, n=3, level=logging.INFO)  # suppressed
+        rc.count("superseded", now=1.5, n=2, level=logging.INFO)
+    assert rc.snapshot() == {"superseded": 9}
+    assert [r.levelno for r in caplog.records] == [logging.INFO, logging.INFO]
+    assert "[9 so far, 3 more suppressed]" in caplog.records[-1].getMessage()

@@ -1,0 +1,64 @@
+"""One tick's command intake: the newest valid arrival acts, older arrivals are superseded.
+
+The slave's loop drains every ``cmd`` sample that arrived since its last tick and hands them
+here, oldest first. Latest command wins, so the walk goes from the newest arrival back:
+each sample is size-checked, decoded and validated, and offered to the
+:class:`~slave.supervisor.Supervisor`; one that is too large, malformed, stale or from a
+foreign session is counted by its reason and the walk goes on. The first one the supervisor
+accepts ends the walk: every older arrival of the tick is counted ``superseded`` without
+being decoded (it could only have been overwritten by the accepted one within this tick).
+
+So the work of a tick is bounded by the bad arrivals newer than the newest good one, not by
+the flood: at 10 kHz a legitimate stream costs one decode per tick, not ten.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import Protocol
+
+from common import codec
+from common.errors import ProtocolError
+from common.messages import Cmd
+from common.rejects import RejectCounter
+from slave.supervisor import Supervisor
+
+SUPERSEDED = "superseded"
+"""Reject reason: an arrival older than the one accepted in the same tick, never decoded."""
+
+
+class Payload(Protocol):
+    """What the intake needs of a received payload (``zenoh.ZBytes`` is one)."""
+
+    def __len__(self) -> int: ...
+
+    def to_bytes(self) -> bytes: ...
+
+
+def take_newest(
+    payloads: Sequence[Payload], supervisor: Supervisor, rejects: RejectCounter, now: float
+) -> Cmd | None:
+    """Offer the newest acceptable command of ``payloads`` (oldest first); see the module doc.
+
+    Returns the command accepted (None if none was); rejects are counted in ``rejects``.
+    """
+    limit = codec.MAX_BYTES[Cmd]
+    for i in range(len(payloads) - 1, -1, -1):
+        payload = payloads[i]
+        if len(payload) > limit:
+            rejects.count("too_large", f"{len(payload)} B", now)
+            continue
+        try:
+            cmd = codec.decode_cmd(payload.to_bytes())
+        except ProtocolError as exc:
+            rejects.reject(exc, now)
+            continue
+        reason = supervisor.offer(cmd, now)
+        if reason is not None:
+            rejects.count(reason, f"session {cmd.session} seq {cmd.seq}", now)
+            continue
+        if i:
+            rejects.count(SUPERSEDED, f"{i} older than seq {cmd.seq}", now, n=i, level=logging.INFO)
+        return cmd
+    return None
