@@ -1,8 +1,10 @@
 """Round trip cmd → feedback between the real daemons, and a raw Zenoh ping-pong for scale.
 
-Usage: python -m bench.bench_link [--seconds S]
+Usage: python -m bench.bench_link [--seconds S] [--no-phase-lock]
 Starts `teleop slave` and `teleop master` (simulated Omni, stylus still, deadman on) on a
-free loopback port, reads the master's RTT summary (from the echoed cmd_stamp, master clock),
+free loopback port, reads the master's RTT summary (from the echoed cmd_stamp, master clock;
+all of the run, the phase lock's search at the start included; --no-phase-lock: the master
+sends on its own phase),
 then runs a raw ping-pong of a 128-byte payload between this process and a second Python
 process at 1 kHz. Prints p50/p99 of both and their ratio.
 """
@@ -42,9 +44,11 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def daemons(seconds: float) -> tuple[float, float, int]:
+def daemons(seconds: float, phase_lock: bool = True) -> tuple[float, float, int, str]:
     ep = f"tcp/127.0.0.1:{free_port()}"
     with tempfile.TemporaryDirectory() as tmp:
+        config = Path(tmp) / "master.toml"
+        config.write_text(f"[phase_lock]\nenabled = {str(phase_lock).lower()}\n")
         script = Path(tmp) / "still.toml"
         script.write_text(
             "novice = false\n[[segments]]\nduration = 0.3\ndeadman = false\n"
@@ -62,6 +66,8 @@ def daemons(seconds: float) -> tuple[float, float, int]:
                     "master",
                     "--script",
                     str(script),
+                    "--config",
+                    str(config),
                     "--connect",
                     ep,
                 ],
@@ -72,10 +78,12 @@ def daemons(seconds: float) -> tuple[float, float, int]:
         finally:
             slave.terminate()
             slave.wait(timeout=10)
-    m = re.search(r"RTT p50 ([\d.]+) ms p99 ([\d.]+) ms over (\d+)", out.stderr + out.stdout)
+    text = out.stderr + out.stdout
+    m = re.search(r"RTT p50 ([\d.]+) ms p99 ([\d.]+) ms over (\d+)", text)
     if not m:
         raise SystemExit(f"no RTT summary from the master:\n{out.stderr[-2000:]}")
-    return float(m.group(1)), float(m.group(2)), int(m.group(3))
+    phases = re.findall(r"\| phase ([^|]+?) \|", text)
+    return float(m.group(1)), float(m.group(2)), int(m.group(3)), phases[-1] if phases else "?"
 
 
 def ping_pong(seconds: float) -> tuple[float, float, int]:
@@ -118,10 +126,16 @@ def ping_pong(seconds: float) -> tuple[float, float, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0, help="seconds per measurement")
+    parser.add_argument(
+        "--no-phase-lock",
+        action="store_true",
+        help="the master sends on its own phase ([phase_lock] enabled = false)",
+    )
     args = parser.parse_args()
-    d50, d99, dn = daemons(args.seconds)
+    d50, d99, dn, phase = daemons(args.seconds, not args.no_phase_lock)
     r50, r99, rn = ping_pong(args.seconds)
     print(f"daemons cmd->feedback RTT: p50 {d50:.3f} ms  p99 {d99:.3f} ms  ({dn} samples)")
+    print(f"master phase at the end:   {phase}")
     print(f"raw zenoh ping-pong RTT:   p50 {r50:.3f} ms  p99 {r99:.3f} ms  ({rn} samples)")
     print(f"ratio daemons/raw:         p50 {d50 / r50:.1f}x  p99 {d99 / r99:.1f}x")
     print("target: daemons p50 <= 1.5 ms")

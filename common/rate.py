@@ -83,6 +83,7 @@ class RateLoop:
         late_fraction: float = 0.5,
         spin_s: float = 0.0002,
         rate_window_s: float = 1.0,
+        yield_in_spin: bool = False,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
@@ -99,6 +100,9 @@ class RateLoop:
         self.late_threshold_s = late_fraction * period_s
         """A tick starting later than this after its deadline is an overrun, s."""
         self.spin_s = spin_s
+        self.yield_in_spin = yield_in_spin
+        """Release the GIL (``sched_yield``) on every poll of the final spin, so other
+        threads' callbacks run before the deadline instead of after the tick's work."""
         self._window_s = rate_window_s
         self._clock = clock
         self._sleep = sleep
@@ -120,6 +124,15 @@ class RateLoop:
     def reset(self) -> None:
         """Restart the deadline grid at the next :meth:`wait` (e.g. after a deliberate pause)."""
         self._t0 = None
+
+    def shift(self, dt: float) -> None:
+        """Move the deadline grid by ``dt`` [s] (later if positive) from the next tick on.
+
+        For phase-locking to another loop (``master.phase_lock``): the next period is
+        ``period_s + dt`` long, the ones after it nominal again.
+        """
+        if self._t0 is not None:
+            self._t0 += dt
 
     @property
     def next_deadline(self) -> float | None:
@@ -149,6 +162,8 @@ class RateLoop:
                 self._sleep(remaining - self.spin_s)
                 now = clock()
             while now < deadline:
+                if self.yield_in_spin:
+                    os.sched_yield()  # releases the GIL: callbacks run during the spin
                 now = clock()
         lateness = now - deadline
         if lateness > self.late_threshold_s:

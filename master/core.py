@@ -27,6 +27,7 @@ from master.device import DeviceSample, HapticDevice, Vec2, Vec3
 from master.force_render import ForceRenderer, ForceRenderParams
 from master.mapping import MappedCommand, MappingParams, map_sample
 from master.operator import HandParams
+from master.phase_lock import PhaseLockParams
 from master.sim_omni import OmniParams
 
 
@@ -47,6 +48,7 @@ class MasterParams:
     omni: OmniParams = dataclasses.field(default_factory=OmniParams)
     hand: HandParams = dataclasses.field(default_factory=HandParams)
     passivity: pv.PassivityParams = dataclasses.field(default_factory=pv.PassivityParams)
+    phase_lock: PhaseLockParams = dataclasses.field(default_factory=PhaseLockParams)
 
     def __post_init__(self) -> None:
         validate(self, "")

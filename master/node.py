@@ -32,6 +32,7 @@ from master.core import MasterCore, MasterParams, MasterTick
 from master.device import DeviceSample, HapticDevice
 from master.mapping import MappedCommand
 from master.messages_out import cmd_msg, rtt_ms
+from master.phase_lock import PhaseLock
 from master.status import (
     OVERRUN_FACTOR,
     MasterStatus,
@@ -84,7 +85,13 @@ class MasterNode:
         self.last_echo: tuple[int, float] = (-1, 0.0)
         self.done = done or (lambda: False)
         self.rejects = RejectCounter("feedback")
-        self.loop = RateLoop(1.0 / params.rate, spin_s=min(params.spin_s, 1.0 / params.rate))
+        # the spin yields the GIL: a feedback arriving in it is decoded before the deadline and
+        # used in this tick, not the next (and its round trip is not inflated by the spin)
+        self.loop = RateLoop(
+            1.0 / params.rate,
+            spin_s=min(params.spin_s, 1.0 / params.rate),
+            yield_in_spin=True,
+        )
         self.seq = 0
         self.latest: tuple[Feedback, float] | None = None
         self.latest_state: State | None = None
@@ -94,6 +101,10 @@ class MasterNode:
         """A uniform sample of at most RTT_SAMPLE round trips (all of them in short runs): an
         unbounded list grew the master by ~100 MB/h at 1 kHz (found by bench/bench_soak.py)."""
         self.rtt_count = 0
+        self._rtt_seq = -1
+        """Newest command whose round trip was recorded: later echoes of the same command
+        (the slave ticked again before the next one arrived) are not round trips."""
+        self.phase_lock = PhaseLock(1.0 / params.rate, params.phase_lock)
         self._rtt_rng = random.Random(0)
         self.slave_alive = False
         self.last_rx = -math.inf
@@ -114,8 +125,9 @@ class MasterNode:
         except ProtocolError as exc:
             self.rejects.reject(exc, now)
             return
-        rtt = rtt_ms(now, fb.cmd_seq, fb.cmd_stamp)
+        rtt = rtt_ms(now, fb.cmd_seq, fb.cmd_stamp) if fb.cmd_seq > self._rtt_seq else None
         if rtt is not None:
+            self._rtt_seq = fb.cmd_seq
             self.rtt_ms.append(rtt)
             self.rtt_count += 1
             if len(self.rtt_all) < RTT_SAMPLE:
@@ -246,6 +258,8 @@ class MasterNode:
                 last_fb_seq = fb.seq
                 self.last_rx = rx
                 self.core.feedback(fb.force, rx, fb.energy_in)
+                if self.params.phase_lock.enabled:
+                    self.loop.shift(self.phase_lock.observe(fb.cmd_seq, rx - fb.cmd_stamp))
             sample = self.device_step(dt)
             up = self.link_up(now)
             tick = self.core.tick(now, sample, up)
@@ -275,11 +289,12 @@ class MasterNode:
         st = self.latest_state
         f = tick.device_force
         log.info(
-            "link %s | RTT p50 %.2f ms p99 %.2f ms | loop %.0f Hz, %d overruns | %s | "
+            "link %s | RTT p50 %.2f ms p99 %.2f ms | phase %s | loop %.0f Hz, %d overruns | %s | "
             "robot %s v %.2f m/s | device force %.2f N | W_M %.3f J | rejects %s",
             "up" if up else "DOWN",
             p50,
             p99,
+            self._phase_text(),
             self.loop.rate_hz,
             self.loop.overruns,
             "engaged" if tick.engaged else "not engaged",
@@ -289,6 +304,13 @@ class MasterNode:
             self.core.channel.observed,
             self.rejects.snapshot() or "none",
         )
+
+    def _phase_text(self) -> str:
+        pl = self.phase_lock
+        if not self.params.phase_lock.enabled:
+            return "free"
+        state = "locked" if pl.locked else "searching"
+        return f"{state} {1e3 * pl.shifted:+.2f} ms"
 
     def _status(self, now: float, engaged: bool, up: bool) -> MasterStatus:
         peak, low, step = self.status.window()

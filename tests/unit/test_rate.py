@@ -121,6 +121,19 @@ def test_spin_covers_the_last_part_of_the_wait() -> None:
     assert deadline <= ft.t <= deadline + 0.011 * P
 
 
+@pytest.mark.parametrize("yield_in_spin", [False, True])
+def test_the_spin_yields_the_gil_only_when_asked(
+    yield_in_spin: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    yields: list[int] = []
+    monkeypatch.setattr("common.rate.os.sched_yield", lambda: yields.append(1))
+    ft = FakeTime(per_read=0.01 * P)
+    loop = RateLoop(P, spin_s=0.2 * P, yield_in_spin=yield_in_spin, clock=ft.clock, sleep=ft.sleep)
+    loop.wait()
+    loop.wait()
+    assert (len(yields) > 10) if yield_in_spin else not yields
+
+
 def test_measured_rate() -> None:
     ft = FakeTime()
     loop = make(ft, rate_window_s=0.5)
@@ -143,6 +156,22 @@ def test_reset_restarts_the_grid_without_counting_the_pause() -> None:
     assert loop.wait() == 0.0
     assert loop.overruns == 0 and loop.skipped == 0
     assert loop.next_deadline == pytest.approx(ft.t + P)
+
+
+def test_shift_moves_the_grid_from_the_next_tick_on() -> None:
+    ft = FakeTime()
+    loop = make(ft)
+    loop.shift(0.5)  # before the first tick: nothing to move
+    t0 = ft.t
+    loop.wait()
+    loop.shift(0.0003)
+    loop.wait()
+    assert ft.t == pytest.approx(t0 + P + 0.0003)
+    loop.shift(-0.0002)
+    loop.wait()
+    loop.wait()
+    assert ft.t == pytest.approx(t0 + 3 * P + 0.0001)
+    assert loop.overruns == 0 and loop.skipped == 0
 
 
 @pytest.mark.parametrize(
