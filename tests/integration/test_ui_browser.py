@@ -57,6 +57,10 @@ OPEN_ROOM = "5.5,1.5,90"
 """office.map: facing +Y with 8 m free ahead (the wall at y = 9.8 m)."""
 NEAR_WALL = "5.5,7.6,90"
 """office.map: facing +Y, the wall at y = 9.8 m 2.2 m ahead."""
+FREEZE_HEARTBEAT_S = 1.5
+"""Deadman heartbeat of the frozen-tab test [s] (product default 0.5 s): on the 2-core box
+software WebGL stalls the page for 0.5-1 s now and then (measured: a lapse 0.9 s after the
+deadman press, before any freeze), so the test freezes the page for much longer instead."""
 HEARTBEAT_S = 10.0
 """Deadman heartbeat of the tests' master [s]: software WebGL on a loaded 2-core box can
 stall a page for seconds (measured: no animation frame in 3 s with load average 7), and only
@@ -384,7 +388,16 @@ def drive_forward(st: Stack, p: Page, speed: float = 0.2) -> float:
     t0 = time.monotonic()
     grab_stylus_forward(st, p, 0.03)
     wait_until(lambda: st.facts()["stylus"]["dragging"], "the master to see the stylus dragged")
-    st.observer.wait_for(lambda: st.state().speed[0] > speed, TIMEOUT, f"v > {speed} m/s")
+    try:
+        st.observer.wait_for(lambda: st.state().speed[0] > speed, TIMEOUT, f"v > {speed} m/s")
+    except AssertionError as exc:
+        s, facts = st.state(), st.facts()
+        raise AssertionError(
+            f"{exc}; slave: {s.mode} ({s.stop_reason}), v {s.speed[0]:.3f} m/s; "
+            f"master: {facts['master']}; control: "
+            f"{ {k: v for k, v in facts['control'].items() if k != 'events'} }; "
+            f"events: {facts['control']['events'][-8:]}"
+        ) from None
     return t0
 
 
@@ -594,20 +607,25 @@ def test_closing_the_controlling_tab_stops_the_robot(
 def test_a_frozen_tab_releases_the_deadman(
     drive_box: None, browser: Any, stack_factory: Callable[..., Stack]
 ) -> None:
-    st = stack_factory(OPEN_ROOM)
+    st = stack_factory(OPEN_ROOM, heartbeat_s=FREEZE_HEARTBEAT_S)
     p = open_page(browser, st)
     drive_forward(st, p)
     try:
         t_freeze = time.monotonic()
-        # Hang the page's main thread for 2.5 s; its websocket stays open meanwhile.
+        # Hang the page's main thread for 4 s; its websocket stays open meanwhile.
         p.page.evaluate(
-            "() => { const t = performance.now(); while (performance.now() - t < 2500) {} }"
+            "() => { const t = performance.now(); while (performance.now() - t < 4000) {} }"
+        )
+        wait_until(
+            lambda: (st.event_time("heartbeat_lapse", p.cid) or 0.0) > t_freeze,
+            "the heartbeat lapse in the master's facts",
         )
         lapse = st.event_time("heartbeat_lapse", p.cid)
-        assert lapse is not None and lapse > t_freeze, "the heartbeat did not lapse"
+        assert lapse is not None
         assert st.event_time("disconnect", p.cid) is None  # still connected: not a tab close
-        assert lapse - t_freeze < 0.5 + 0.4  # heartbeat_s + one probe period and a round trip
-        assert_brakes_within(st, t_freeze, 0.5 + 0.3)
+        # heartbeat_s + one probe period and a round trip
+        assert lapse - t_freeze < FREEZE_HEARTBEAT_S + 0.4
+        assert_brakes_within(st, t_freeze, FREEZE_HEARTBEAT_S + 0.3)
         wait_stopped(st, "the robot at rest after the freeze")
         # The page is back, the stylus still held: the deadman stays released.
         t_back = time.monotonic()
