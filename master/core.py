@@ -117,6 +117,12 @@ class MasterCore:
         self.channel = pv.receive(self.channel, energy_in)
         self.renderer.update_feedback(force_world, received_at)
 
+    def disengage(self) -> None:
+        """The slave stopped the robot while engaged: a fresh deadman press re-engages.
+
+        (The press being held counts as no edge, exactly as after a link loss.)"""
+        self.engaged = False
+
     def fault(self) -> None:
         """Drop the force to zero now and ramp it in again later (e.g. a loop overrun)."""
         self.renderer.fault()

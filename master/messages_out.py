@@ -6,7 +6,7 @@ Shared by the master daemon (``master/node.py``) and the lockstep scenario runne
 
 from __future__ import annotations
 
-from common.messages import Cmd
+from common.messages import Cmd, State
 from master.mapping import MappedCommand
 
 
@@ -34,3 +34,12 @@ def rtt_ms(now: float, cmd_seq: int, cmd_stamp: float) -> float | None:
         return None
     rtt = (now - cmd_stamp) * 1000.0
     return rtt if 0.0 <= rtt < 60_000.0 else None
+
+
+def slave_refuses(state: State, session: str) -> bool:
+    """True if ``state`` says the slave does not drive for master ``session``: it stopped
+    the robot (any stop reason: watchdog, scan stale, needs an enable edge, ...) or another
+    session holds control. Only meaningful for a state taken after the slave applied this
+    master's engaging command (``MasterNode`` checks the stamps)."""
+    stopped = state.mode != "driving" and state.stop_reason != ""
+    return stopped or state.controller not in ("", session)

@@ -31,7 +31,7 @@ from common.zenoh_config import open_session
 from master.core import MasterCore, MasterParams, MasterTick
 from master.device import DeviceSample, HapticDevice
 from master.mapping import MappedCommand
-from master.messages_out import cmd_msg, rtt_ms
+from master.messages_out import cmd_msg, rtt_ms, slave_refuses
 from master.phase_lock import PhaseLock
 from master.status import (
     OVERRUN_FACTOR,
@@ -105,6 +105,10 @@ class MasterNode:
         """Newest command whose round trip was recorded: later echoes of the same command
         (the slave ticked again before the next one arrived) are not round trips."""
         self.phase_lock = PhaseLock(1.0 / params.rate, params.phase_lock)
+        self._engage: tuple[int, float] | None = None
+        """While engaged: (seq of the engaging command, slave stamp of the first feedback
+        seen echoing it or a later one; inf until then). A state stamped at or after it was
+        taken with the engagement applied, so its stop reason is about this engagement."""
         self._rtt_rng = random.Random(0)
         self.slave_alive = False
         self.last_rx = -math.inf
@@ -258,12 +262,19 @@ class MasterNode:
                 last_fb_seq = fb.seq
                 self.last_rx = rx
                 self.core.feedback(fb.force, rx, fb.energy_in)
+                if self._engage is not None and fb.cmd_seq >= self._engage[0]:
+                    self._engage = (self._engage[0], min(self._engage[1], fb.stamp))
+                self._check_refusal()
                 if self.params.phase_lock.enabled:
                     self.loop.shift(self.phase_lock.observe(fb.cmd_seq, rx - fb.cmd_stamp))
             sample = self.device_step(dt)
             up = self.link_up(now)
             tick = self.core.tick(now, sample, up)
             self.seq += 1
+            if not tick.engaged:
+                self._engage = None
+            elif self._engage is None:
+                self._engage = (self.seq, math.inf)
             command = tick.command
             if self.command_filter is not None:
                 command = self.command_filter(command)
@@ -276,6 +287,24 @@ class MasterNode:
                 status_pub.put(encode_status(self._status(now, tick.engaged, up)))
             if self.seq % log_every == 0:
                 self._log_status(tick, up)
+
+    def _check_refusal(self) -> None:
+        """Disengage when the slave stopped the robot during this engagement (loop thread).
+
+        The slave then needs a new enable edge anyway; without this the master would keep
+        saying "engaged" and sending enable true to a robot that stays put."""
+        st, engage = self.latest_state, self._engage
+        if engage is None or st is None or st.stamp < engage[1]:
+            return
+        if slave_refuses(st, self.session_id):
+            self.core.disengage()
+            self._engage = None
+            why = st.stop_reason or f"controlled by {st.controller}"
+            log.warning(
+                "the slave stopped the robot (%s): not engaged; release and press the deadman "
+                "to drive again",
+                why,
+            )
 
     def rtt_percentiles(self) -> tuple[float, float]:
         """(p50, p99) of the recent round trips [ms], NaN if none."""

@@ -574,6 +574,41 @@ def test_a_haptic_loop_overrun_zeroes_the_force_and_raises_a_fault(
         fake.close()
 
 
+def test_a_slave_watchdog_stop_disengages_the_master_until_a_new_press(
+    procs, endpoint: str, obs: FaultObserver, tmp_path: Path
+) -> None:
+    start_slave(procs, endpoint)
+    obs.wait_for(lambda: bool(obs.states), 20, "slave state")
+    # deadman held 0.3-12 s, released 0.5 s, pressed again; the master's loop stalls at 5 s
+    # (3 ticks of 120 ms: gaps over the slave's 100 ms command watchdog)
+    path = script(
+        tmp_path / "stall.toml",
+        [(0.3, 0, 0, False), (11.7, 0.0, 0.3, True), (0.5, 0, 0, False), (10.0, 0.0, 0.3, True)],
+    )
+    master = start_master(procs, endpoint, path, obs, "--inject-fault", "master-stall@5,120")
+    obs.wait_for(lambda: obs.last_state().mode == "driving", 20, "driving")
+    obs.wait_for(lambda: obs.last_state().stop_reason == "cmd_timeout", 15, "cmd watchdog")
+    t_stop = next(s.stamp for s in obs.states_since(0.0) if s.stop_reason == "cmd_timeout")
+    # the master sees the stop and disengages, the stylus button still held
+    obs.wait_for(
+        lambda: any(not s.engaged for s in obs.status_since(t_stop)), 2, "master disengaged"
+    )
+    t_dis = next(s.stamp for s in obs.status_since(t_stop) if not s.engaged)
+    assert t_dis - t_stop < 0.3, t_dis - t_stop
+    obs.wait_until(t_stop + 4.0)
+    with obs.cond:
+        held = [c for t, c in obs.cmds if t_dis + 0.05 < t < t_stop + 4.0]
+    assert held and not any(c.enable for c in held)
+    statuses = [s for s in obs.status_since(t_dis) if s.stamp < t_stop + 4.0]
+    assert statuses and all(s.link_up and not s.engaged for s in statuses)
+    quiet = [s for s in obs.states_since(t_stop + 1.0) if s.stamp < t_stop + 4.0]
+    assert quiet and all(s.speed[0] < 1e-3 and s.mode != "driving" for s in quiet)
+    assert "the slave stopped the robot (cmd_timeout)" in master.output()
+    # the script's release (12 s) and press (12.5 s) drive again
+    obs.wait_for(lambda: obs.last_state().speed[0] > 0.1, 15, "driving after the new press")
+    assert obs.last_state().contacts == 0
+
+
 def restart_script(tmp_path: Path) -> Path:
     """Deadman held to 16 s, released 0.5 s, pressed again (the new edge) to 34 s."""
     return script(

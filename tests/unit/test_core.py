@@ -5,8 +5,10 @@ from __future__ import annotations
 import itertools
 import math
 
+from common.messages import State
 from master.core import MasterCore, MasterParams
 from master.device import DeviceSample, Vec3
+from master.messages_out import slave_refuses
 
 
 class FakeDevice:
@@ -49,6 +51,36 @@ def test_link_loss_disengages_and_needs_a_new_press() -> None:
     assert not core.tick(0.003, sample(0.003, True), True).engaged  # back up, still held
     core.tick(0.004, sample(0.004, False), True)
     assert core.tick(0.005, sample(0.005, True), True).engaged
+
+
+def test_a_slave_stop_disengages_and_needs_a_new_press() -> None:
+    core = MasterCore(FakeDevice(), MasterParams())
+    core.tick(0.0, sample(0.0, False), True)
+    assert core.tick(0.001, sample(0.001, True), True).engaged
+    core.disengage()  # the node saw the slave stop the robot (e.g. cmd_timeout)
+    tick = core.tick(0.002, sample(0.002, True), True)
+    assert not tick.engaged and not tick.command.enable and tick.command.vel == (0.0, 0.0)
+    core.tick(0.003, sample(0.003, False), True)
+    assert core.tick(0.004, sample(0.004, True), True).engaged
+
+
+def state(mode: str, reason: str = "", controller: str = "me") -> State:
+    return State(
+        seq=1, stamp=1.0, pose=(0.0, 0.0, 0.0), wheel_speeds=(0.0, 0.0), speed=(0.0, 0.0),
+        ref_point=(0.0, 0.0), target=(0.0, 0.0), L=0.3, mode=mode, stop_reason=reason,
+        contacts=0, min_clearance=1.0, virtual_obstacle=(0.0, 0.0), locked=False,
+        force=(0.0, 0.0), controller=controller, rejects={}, overruns=0, loop_hz=1000.0,
+        energy_observed=0.0, damping=0.0, dissipated=0.0,
+    )  # fmt: skip
+
+
+def test_the_slave_refuses_when_it_stopped_or_another_master_holds_control() -> None:
+    assert not slave_refuses(state("driving"), "me")
+    assert not slave_refuses(state("driving", controller=""), "me")
+    for reason in ("cmd_timeout", "needs_enable_edge", "scan_stale", "control_passed"):
+        assert slave_refuses(state("stopped", reason), "me")
+        assert slave_refuses(state("stopping", reason), "me")
+    assert slave_refuses(state("driving", controller="other"), "me")
 
 
 def test_force_reaches_the_device_bounded_and_fades_when_stale() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from typing import Any
 
 import pytest
 
@@ -34,7 +35,7 @@ class FakeTime:
         self.t += dt
 
 
-def make(ft: FakeTime, **kw: float) -> RateLoop:
+def make(ft: FakeTime, **kw: Any) -> RateLoop:
     kw.setdefault("spin_s", 0.0)
     return RateLoop(P, clock=ft.clock, sleep=ft.sleep, **kw)
 
