@@ -265,8 +265,9 @@ class MasterNode:
                 if self._engage is not None and fb.cmd_seq >= self._engage[0]:
                     self._engage = (self._engage[0], min(self._engage[1], fb.stamp))
                 self._check_refusal()
-                if self.params.phase_lock.enabled:
-                    self.loop.shift(self.phase_lock.observe(fb.cmd_seq, rx - fb.cmd_stamp))
+                if self.params.phase_lock.enabled and fb.cmd_seq >= 0:
+                    # the age of the command in force at that slave tick
+                    self.loop.shift(self.phase_lock.observe(rx - fb.cmd_stamp))
             sample = self.device_step(dt)
             up = self.link_up(now)
             tick = self.core.tick(now, sample, up)
@@ -338,8 +339,9 @@ class MasterNode:
         pl = self.phase_lock
         if not self.params.phase_lock.enabled:
             return "free"
-        state = "locked" if pl.locked else "searching"
-        return f"{state} {1e3 * pl.shifted:+.2f} ms"
+        if not pl.locked or pl.locked_age is None:
+            return f"sweeping {1e3 * pl.shifted:+.2f} ms"
+        return f"locked {1e3 * pl.shifted:+.2f} ms, command age {1e3 * pl.locked_age:.2f} ms"
 
     def _status(self, now: float, engaged: bool, up: bool) -> MasterStatus:
         peak, low, step = self.status.window()

@@ -1,4 +1,4 @@
-"""The phase lock against a simulated pair of loops (the sawtooth RTT = c + wait)."""
+"""The phase lock against a simulated pair of loops: command age = C + wait (+T on a miss)."""
 
 from __future__ import annotations
 
@@ -15,81 +15,98 @@ C = 0.0006
 
 
 class Pair:
-    """A master sending at phase ``phase`` and a slave ticking at 0 (mod T), plus noise."""
+    """A master sending at ``phase`` and a slave ticking at 0 (mod T), with arrival jitter."""
 
     def __init__(self, phase: float, jitter: float = 0.0, seed: int = 0) -> None:
         self.phase = phase
         self.jitter = jitter
         self.rng = random.Random(seed)
-        self.seq = 0
+        self.misses = 0
 
-    def wait(self) -> float:
-        """How long the command waits for the slave's tick [s]."""
-        arrival = (self.phase + 0.5 * C + self.rng.uniform(-self.jitter, self.jitter)) % T
-        return (-arrival) % T
+    def age(self) -> float:
+        """Age of the command in force at the slave tick this command aimed for [s]."""
+        nominal = (-(self.phase + 0.5 * C)) % T  # wait without jitter
+        late = self.rng.uniform(-self.jitter, self.jitter)
+        if late > nominal:  # carried past its tick: that tick used the previous command
+            self.misses += 1
+            return C + nominal + T
+        return C + nominal - late
 
-    def run(self, lock: PhaseLock, commands: int) -> list[float]:
-        waits = []
-        for _ in range(commands):
-            self.seq += 1
-            w = self.wait()
-            waits.append(w)
-            self.phase += lock.observe(self.seq, C + w)
-        return waits
+    def run(self, lock: PhaseLock, feedbacks: int) -> list[float]:
+        ages = []
+        for _ in range(feedbacks):
+            a = self.age()
+            ages.append(a)
+            self.phase += lock.observe(a)
+        return ages
 
 
-@pytest.mark.parametrize("phase", [0.0, 0.0001, 0.00035, 0.0005, 0.0008, 0.00099])
-def test_locks_with_commands_arriving_just_before_the_slave_tick(phase: float) -> None:
+def best_mean_age(jitter: float, seed: int = 1) -> float:
+    """Brute force over phases: the lowest mean age this jitter allows [s]."""
+    best = 1.0
+    for k in range(100):
+        pair = Pair(k * T / 100, jitter, seed)
+        best = min(best, sum(pair.age() for _ in range(2000)) / 2000)
+    return best
+
+
+def sweep_len(lock: PhaseLock) -> int:
+    return lock.params.window * round(T / lock.params.step)
+
+
+@pytest.mark.parametrize("phase", [0.00003, 0.00013, 0.00038, 0.00053, 0.00083, 0.00097])
+def test_without_jitter_it_locks_with_commands_just_before_the_tick(phase: float) -> None:
     lock = PhaseLock(T)
     pair = Pair(phase)
-    pair.run(lock, 100 * 15)  # at most T / step + 1 windows to find the tick
-    assert lock.locked
-    waits = pair.run(lock, 1000)
-    p = lock.params
-    assert all(p.margin - 1e-9 <= w <= p.margin + p.step + 1e-9 for w in waits)
-    assert lock.median == pytest.approx(C + max(waits), abs=p.step)
+    pair.run(lock, sweep_len(lock))
+    assert lock.locked and lock.sweeps == 1
+    ages = pair.run(lock, 1000)
+    assert max(ages) <= C + lock.params.step + 1e-9  # waits under one step
+    assert lock.locked_age == pytest.approx(ages[0])
 
 
-def test_jitter_keeps_most_commands_on_their_tick() -> None:
+def test_with_jitter_it_trades_the_wait_against_misses() -> None:
     lock = PhaseLock(T)
-    pair = Pair(0.0003, jitter=0.00005, seed=3)
-    pair.run(lock, 100 * 15)
+    pair = Pair(0.0003, jitter=0.0003, seed=1)
+    pair.run(lock, sweep_len(lock))
     assert lock.locked
-    waits = sorted(pair.run(lock, 2000))
-    assert waits[len(waits) // 2] < 0.0004  # the unlocked median is 0.5 ms
-    assert waits[int(0.99 * len(waits))] < 0.0005
+    ages = pair.run(lock, 4000)
+    mean = sum(ages) / len(ages)
+    assert mean <= best_mean_age(0.0003) + 0.00005  # within 50 µs of the best phase
+    assert mean < C + 0.5 * T - 0.0001  # clearly better than a phase left to chance
+    assert pair.misses / 4000 < 0.2
 
 
-def test_a_slip_of_the_loops_starts_a_new_search_and_locks_again() -> None:
+def test_a_slip_of_the_loops_sweeps_again_and_locks_again() -> None:
     lock = PhaseLock(T)
     pair = Pair(0.0002)
-    pair.run(lock, 100 * 15)
-    assert lock.locked and lock.searches == 1
-    pair.phase -= 0.0006  # e.g. the slave restarted: its ticks are elsewhere now
-    pair.run(lock, 100 * 16)
-    assert lock.locked and lock.searches == 2
-    waits = pair.run(lock, 1000)
-    assert max(waits) <= lock.params.margin + lock.params.step + 1e-9
+    pair.run(lock, sweep_len(lock))
+    assert lock.locked
+    pair.phase += 0.0003  # e.g. the slave restarted: its ticks are elsewhere now
+    pair.run(lock, lock.params.window * 2)
+    assert not lock.locked and lock.sweeps == 2
+    pair.run(lock, sweep_len(lock))
+    assert lock.locked
+    assert max(pair.run(lock, 1000)) <= C + lock.params.step + 1e-9
 
 
-def test_repeated_echoes_of_one_command_and_bad_values_are_ignored() -> None:
+def test_bad_ages_are_ignored() -> None:
     lock = PhaseLock(T, PhaseLockParams(window=20))
-    for _ in range(100):
-        assert lock.observe(1, C) == 0.0  # the same command echoed by idle slave ticks
-    assert lock.observe(2, float("nan")) == 0.0
-    assert lock.median is None
-    shifts = [lock.observe(seq, C) for seq in range(3, 22)]  # seq 1 counted once: 1 + 19
-    assert shifts[:-1] == [0.0] * 18 and shifts[-1] == lock.params.step
+    for bad in (float("nan"), float("inf"), -1.0):
+        assert lock.observe(bad) == 0.0
+    assert lock.mean_age is None
+    shifts = [lock.observe(C) for _ in range(20)]
+    assert shifts[:-1] == [0.0] * 19 and shifts[-1] == lock.params.step
+    assert lock.mean_age == pytest.approx(C)
 
 
-def test_restart_forgets_the_lock() -> None:
+def test_restart_sweeps_again() -> None:
     lock = PhaseLock(T)
     pair = Pair(0.0)
-    pair.run(lock, 100 * 15)
+    pair.run(lock, sweep_len(lock))
     assert lock.locked
     lock.restart()
-    assert not lock.locked and lock.searches == 2
-    assert lock.observe(1, C) == 0.0  # sequence numbers start again (a new master session)
+    assert not lock.locked and lock.sweeps == 2
 
 
 def test_bad_parameters_fail_naming_the_key() -> None:
