@@ -6,7 +6,9 @@ each sample is size-checked, decoded and validated, and offered to the
 :class:`~slave.supervisor.Supervisor`; one that is too large, malformed, stale or from a
 foreign session is counted by its reason and the walk goes on. The first one the supervisor
 accepts ends the walk: every older arrival of the tick is counted ``superseded`` without
-being decoded (it could only have been overwritten by the accepted one within this tick).
+being decoded (it could only have been overwritten by the accepted one within this tick),
+except that an older arrival over the size limit is still counted ``too_large`` (its
+length costs nothing to read).
 
 So the work of a tick is bounded by the bad arrivals newer than the newest good one, not by
 the flood: at 10 kHz a legitimate stream costs one decode per tick, not ten.
@@ -58,7 +60,11 @@ def take_newest(
         if reason is not None:
             rejects.count(reason, f"session {cmd.session} seq {cmd.seq}", now)
             continue
-        if i:
-            rejects.count(SUPERSEDED, f"{i} older than seq {cmd.seq}", now, n=i, level=logging.INFO)
+        big = sum(1 for older in payloads[:i] if len(older) > limit)  # a length is free
+        if big:
+            rejects.count("too_large", f"{big} older arrival(s) over {limit} B", now, n=big)
+        if i > big:
+            detail = f"{i - big} older than seq {cmd.seq}"
+            rejects.count(SUPERSEDED, detail, now, n=i - big, level=logging.INFO)
         return cmd
     return None

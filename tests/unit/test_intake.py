@@ -52,6 +52,15 @@ def test_the_newest_arrival_acts_and_older_ones_are_superseded_unread() -> None:
     assert rejects.snapshot() == {SUPERSEDED: 3}
 
 
+def test_an_older_arrival_over_the_size_limit_is_still_counted_too_large() -> None:
+    sup, rejects = fresh(), RejectCounter("cmd")
+    big = Raw(b"\x00" * (codec.MAX_BYTES[Cmd] + 1))
+    taken = take_newest([big, cmd(1), Raw(b"\xc1"), cmd(2)], sup, rejects, 0.0)
+    assert taken is not None and taken.seq == 2
+    assert not big.read
+    assert rejects.snapshot() == {"too_large": 1, SUPERSEDED: 2}
+
+
 def test_bad_newer_arrivals_are_counted_by_reason_and_the_walk_goes_on() -> None:
     sup, rejects = fresh(), RejectCounter("cmd")
     big = Raw(b"\x00" * (codec.MAX_BYTES[Cmd] + 1))
