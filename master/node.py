@@ -83,6 +83,7 @@ class MasterNode:
         self.status = StatusTracker(1.0 / params.rate)
         self.status_seq = 0
         self.last_echo: tuple[int, float] = (-1, 0.0)
+        """(cmd_seq, RTT ms) of the newest command whose round trip was recorded."""
         self.done = done or (lambda: False)
         self.rejects = RejectCounter("feedback")
         # the spin yields the GIL: a feedback arriving in it is decoded before the deadline and
@@ -101,9 +102,6 @@ class MasterNode:
         """A uniform sample of at most RTT_SAMPLE round trips (all of them in short runs): an
         unbounded list grew the master by ~100 MB/h at 1 kHz (found by bench/bench_soak.py)."""
         self.rtt_count = 0
-        self._rtt_seq = -1
-        """Newest command whose round trip was recorded: later echoes of the same command
-        (the slave ticked again before the next one arrived) are not round trips."""
         self.phase_lock = PhaseLock(1.0 / params.rate, params.phase_lock)
         self._engage: tuple[int, float] | None = None
         """While engaged: (seq of the engaging command, slave stamp of the first feedback
@@ -129,9 +127,11 @@ class MasterNode:
         except ProtocolError as exc:
             self.rejects.reject(exc, now)
             return
-        rtt = rtt_ms(now, fb.cmd_seq, fb.cmd_stamp) if fb.cmd_seq > self._rtt_seq else None
+        # a round trip per command: a later echo of the same one (the slave ticked again
+        # before the next arrived) is not a round trip
+        new = fb.cmd_seq > self.last_echo[0]
+        rtt = rtt_ms(now, fb.cmd_seq, fb.cmd_stamp) if new else None
         if rtt is not None:
-            self._rtt_seq = fb.cmd_seq
             self.rtt_ms.append(rtt)
             self.rtt_count += 1
             if len(self.rtt_all) < RTT_SAMPLE:

@@ -73,11 +73,6 @@ class PhaseLock:
         self._sweep = []
         self._offset = 0.0
 
-    def restart(self) -> None:
-        """Forget the lock and sweep again."""
-        self._sum, self._n = 0.0, 0
-        self._start_sweep()
-
     def observe(self, age: float) -> float:
         """One feedback: the echoed command was ``age`` [s] old; return the shift to apply now.
 

@@ -171,6 +171,33 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
         m.close()
 
 
+def repress_script(path: Path, release_at: float, y: float, then: float) -> Path:
+    """Deadman released at start, held (stylus at ``y``) from 0.3 s to ``release_at`` [s],
+    released 0.5 s, then pressed again (the new edge) for ``then`` [s]."""
+    return script(
+        path,
+        [
+            (0.3, 0, 0, False),
+            (release_at - 0.3, 0.0, y, True),
+            (0.5, 0, 0, False),
+            (then, 0.0, y, True),
+        ],
+    )
+
+
+def assert_held_without_edge(
+    obs: FaultObserver, t_cmds: float, t_still: float, t_end: float
+) -> None:
+    """Deadman still held but no new edge: the master's commands after ``t_cmds`` say enable
+    false and the robot is at rest from ``t_still`` to ``t_end`` [s, monotonic]."""
+    obs.wait_until(t_end)
+    with obs.cond:
+        cmds = [c for t, c in obs.cmds if t_cmds < t < t_end]
+    assert cmds and not any(c.enable for c in cmds)
+    still = [s for s in obs.states_since(t_still) if s.stamp < t_end]
+    assert still and all(s.speed[0] < 1e-3 for s in still)
+
+
 def test_link_cut_for_2_s_mid_motion_stops_and_does_not_resume_without_an_edge(
     procs, endpoint: str, obs: FaultObserver, tmp_path: Path
 ) -> None:
@@ -178,10 +205,7 @@ def test_link_cut_for_2_s_mid_motion_stops_and_does_not_resume_without_an_edge(
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     # the master's shim cuts its link both ways from 4 s to 6 s after its loop starts; the
     # scripted hand keeps the deadman held until 10 s, then releases and presses again
-    path = script(
-        tmp_path / "cut.toml",
-        [(0.3, 0, 0, False), (9.7, 0.0, 0.6, True), (0.5, 0.0, 0.0, False), (6.0, 0.0, 0.6, True)],
-    )
+    path = repress_script(tmp_path / "cut.toml", 10.0, 0.6, 6.0)
     start_master(procs, endpoint, path, obs, "--outage", "4,2")
 
     def gap_since(t: float) -> float:
@@ -208,12 +232,7 @@ def test_link_cut_for_2_s_mid_motion_stops_and_does_not_resume_without_an_edge(
     assert during and all(not s.link_up and not s.engaged for s in during)
     assert all(s.force == (0.0, 0.0, 0.0) for s in during)
     # link back, deadman still held: commands say enable false and nothing moves for 3 s
-    obs.wait_until(t_back + 3.0)
-    with obs.cond:
-        back_cmds = [c for t0, c in obs.cmds if t_back + 0.05 < t0 < t_back + 3.0]
-    assert back_cmds and not any(c.enable for c in back_cmds)
-    quiet = [s for s in obs.states_since(t_back) if s.stamp < t_back + 3.0]
-    assert quiet and all(s.speed[0] < 1e-3 for s in quiet)
+    assert_held_without_edge(obs, t_back + 0.05, t_back, t_back + 3.0)
     # the fresh press (release at 10 s, press at 10.5 s) drives again
     obs.wait_for(lambda: obs.last_state().speed[0] > 0.1, 15, "driving after the new edge")
     assert obs.last_state().contacts == 0
@@ -592,10 +611,7 @@ def test_a_slave_watchdog_stop_disengages_the_master_until_a_new_press(
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     # deadman held 0.3-12 s, released 0.5 s, pressed again; the master's loop stalls at 5 s
     # (3 ticks of 120 ms: gaps over the slave's 100 ms command watchdog)
-    path = script(
-        tmp_path / "stall.toml",
-        [(0.3, 0, 0, False), (11.7, 0.0, 0.3, True), (0.5, 0, 0, False), (10.0, 0.0, 0.3, True)],
-    )
+    path = repress_script(tmp_path / "stall.toml", 12.0, 0.3, 10.0)
     master = start_master(procs, endpoint, path, obs, "--inject-fault", "master-stall@5,120")
     obs.wait_for(lambda: obs.last_state().mode == "driving", 20, "driving")
     obs.wait_for(lambda: obs.last_state().stop_reason == "cmd_timeout", 15, "cmd watchdog")
@@ -606,14 +622,11 @@ def test_a_slave_watchdog_stop_disengages_the_master_until_a_new_press(
     )
     t_dis = next(s.stamp for s in obs.status_since(t_stop) if not s.engaged)
     assert t_dis - t_stop < 0.3, t_dis - t_stop
-    obs.wait_until(t_stop + 4.0)
-    with obs.cond:
-        held = [c for t, c in obs.cmds if t_dis + 0.05 < t < t_stop + 4.0]
-    assert held and not any(c.enable for c in held)
+    assert_held_without_edge(obs, t_dis + 0.05, t_stop + 1.0, t_stop + 4.0)
     statuses = [s for s in obs.status_since(t_dis) if s.stamp < t_stop + 4.0]
     assert statuses and all(s.link_up and not s.engaged for s in statuses)
     quiet = [s for s in obs.states_since(t_stop + 1.0) if s.stamp < t_stop + 4.0]
-    assert quiet and all(s.speed[0] < 1e-3 and s.mode != "driving" for s in quiet)
+    assert all(s.mode != "driving" for s in quiet)
     assert "the slave stopped the robot (cmd_timeout)" in master.output()
     # the script's release (12 s) and press (12.5 s) drive again
     obs.wait_for(lambda: obs.last_state().speed[0] > 0.1, 15, "driving after the new press")
@@ -622,15 +635,7 @@ def test_a_slave_watchdog_stop_disengages_the_master_until_a_new_press(
 
 def restart_script(tmp_path: Path) -> Path:
     """Deadman held to 16 s, released 0.5 s, pressed again (the new edge) to 34 s."""
-    return script(
-        tmp_path / "restart.toml",
-        [
-            (0.3, 0, 0, False),
-            (15.7, 0.0, 0.4, True),
-            (0.5, 0.0, 0.0, False),
-            (18.0, 0.0, 0.4, True),
-        ],
-    )
+    return repress_script(tmp_path / "restart.toml", 16.0, 0.4, 18.0)
 
 
 def assert_restart_outcome(

@@ -100,15 +100,6 @@ def test_bad_ages_are_ignored() -> None:
     assert lock.mean_age == pytest.approx(C)
 
 
-def test_restart_sweeps_again() -> None:
-    lock = PhaseLock(T)
-    pair = Pair(0.0)
-    pair.run(lock, sweep_len(lock))
-    assert lock.locked
-    lock.restart()
-    assert not lock.locked and lock.sweeps == 2
-
-
 def test_bad_parameters_fail_naming_the_key() -> None:
     with pytest.raises(ConfigError, match=r"phase_lock\.window"):
         PhaseLockParams(window=1)
