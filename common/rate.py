@@ -125,14 +125,17 @@ class RateLoop:
         """Restart the deadline grid at the next :meth:`wait` (e.g. after a deliberate pause)."""
         self._t0 = None
 
-    def shift(self, dt: float) -> None:
-        """Move the deadline grid by ``dt`` [s] (later if positive) from the next tick on.
+    def shift(self, offset_s: float) -> None:
+        """Move the deadline grid by ``offset_s`` [s] (positive: later), e.g. to phase-lock.
 
-        For phase-locking to another loop (``master.phase_lock``): the next period is
-        ``period_s + dt`` long, the ones after it nominal again.
+        Only the next period is stretched or shortened; ``|offset_s|`` must stay within half
+        a period, so a stretched period stays within 1.5 × nominal (the master's overrun
+        fault threshold) and a shortened one never counts as an overrun.
         """
+        if not abs(offset_s) <= 0.5 * self.period_s:
+            raise ConfigError(f"shift {offset_s!r} s outside ±half the period {self.period_s} s")
         if self._t0 is not None:
-            self._t0 += dt
+            self._t0 += offset_s
 
     @property
     def next_deadline(self) -> float | None:

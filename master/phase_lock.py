@@ -104,7 +104,9 @@ class PhaseLock:
         best_offset, best = min(self._sweep, key=lambda item: item[1])
         self.locked = True
         self.locked_age = best
-        return self._apply(best_offset - self._offset)
+        # the phase is periodic: make the move the short way round, within ±half a period
+        move = (best_offset - self._offset + 0.5 * self.period) % self.period - 0.5 * self.period
+        return self._apply(move)
 
     def _apply(self, shift: float) -> float:
         self.shifted += shift

@@ -37,7 +37,9 @@ class Pair:
         for _ in range(feedbacks):
             a = self.age()
             ages.append(a)
-            self.phase += lock.observe(a)
+            shift = lock.observe(a)
+            assert abs(shift) <= 0.5 * T  # what RateLoop.shift accepts: the short way round
+            self.phase += shift
         return ages
 
 

@@ -159,22 +159,6 @@ def test_reset_restarts_the_grid_without_counting_the_pause() -> None:
     assert loop.next_deadline == pytest.approx(ft.t + P)
 
 
-def test_shift_moves_the_grid_from_the_next_tick_on() -> None:
-    ft = FakeTime()
-    loop = make(ft)
-    loop.shift(0.5)  # before the first tick: nothing to move
-    t0 = ft.t
-    loop.wait()
-    loop.shift(0.0003)
-    loop.wait()
-    assert ft.t == pytest.approx(t0 + P + 0.0003)
-    loop.shift(-0.0002)
-    loop.wait()
-    loop.wait()
-    assert ft.t == pytest.approx(t0 + 3 * P + 0.0001)
-    assert loop.overruns == 0 and loop.skipped == 0
-
-
 @pytest.mark.parametrize(
     "kwargs",
     [
@@ -199,3 +183,27 @@ def test_prepare_thread_reports_instead_of_raising() -> None:
     assert notes and all(isinstance(n, str) for n in notes)
     with pytest.raises(ConfigError, match="priority"):
         prepare_thread(realtime=True, priority=0)
+
+
+def test_shift_moves_the_grid_once_without_an_overrun() -> None:
+    ft = FakeTime()
+    loop = make(ft)
+    loop.wait()
+    t0 = ft.t
+    loop.wait()
+    assert ft.t == pytest.approx(t0 + P)
+    loop.shift(0.0003)
+    loop.wait()
+    assert ft.t == pytest.approx(t0 + 2 * P + 0.0003)  # one stretched period
+    loop.wait()
+    assert ft.t == pytest.approx(t0 + 3 * P + 0.0003)  # then the grid holds the new phase
+    loop.shift(-0.0004)
+    loop.wait()
+    assert ft.t == pytest.approx(t0 + 4 * P - 0.0001)  # one shortened period
+    assert loop.overruns == 0
+
+
+def test_shift_beyond_half_a_period_is_refused() -> None:
+    loop = make(FakeTime())
+    with pytest.raises(ConfigError):
+        loop.shift(0.6 * P)
