@@ -107,7 +107,16 @@ class FaultObserver(Observer):
 class FakeMaster:
     """The test as a master session: its own liveliness token and a ``cmd`` publisher."""
 
-    def __init__(self, endpoint: str, robot: str = "p3dx", session_id: str | None = None) -> None:
+    def __init__(
+        self,
+        endpoint: str,
+        robot: str = "p3dx",
+        session_id: str | None = None,
+        *,
+        express: bool = True,
+    ) -> None:
+        """``express=False`` lets Zenoh batch a burst of puts into one write (the flood
+        test: on this VM an express put costs ≈ 53 µs of CPU, a batched one ≈ 20 µs)."""
         self.keys = Keys(robot)
         self.session_id = session_id or new_session_id()
         self.session = zenoh.open(make_config("peer", listen=[], connect=[endpoint]))
@@ -115,7 +124,7 @@ class FakeMaster:
             self.keys.alive_master(self.session_id)
         )
         self.pub = self.session.declare_publisher(
-            self.keys.cmd, express=True, congestion_control=zenoh.CongestionControl.BLOCK
+            self.keys.cmd, express=express, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self.seq = 0
         self.last_put = 0.0

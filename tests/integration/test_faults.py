@@ -374,19 +374,15 @@ def overrun_rate(obs: FaultObserver, seconds: float) -> float:
 def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
     procs, endpoint: str, obs: FaultObserver
 ) -> None:
-    if (os.cpu_count() or 1) < 4 and os.environ.get("TELEOP_FLOOD_TEST") != "1":
-        # With the newest-first intake the quiet 2-core box measured 0.04-6.4 % late ticks
-        # flooded (budget: idle + 10 points), but the fresh-clone CI run on it measured
-        # 11.4 %: the Python sender takes a core of the two. Skipped there, with the reason
-        # printed; TELEOP_FLOOD_TEST=1 runs it.
-        reason = "fewer than 4 CPUs: the 10 kHz sender takes one of the two cores (known)"
-        print(f"SKIP: {reason}")
-        pytest.skip(reason)
     start_slave(procs, endpoint)
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     base = overrun_rate(obs, 3.0)
     base_hz = obs.last_state().loop_hz
-    m = FakeMaster(endpoint)
+    # The sender must not take the slave's CPU on a 2-core box: express puts (one write
+    # syscall each, ≈ 53 µs of CPU here) made the Python sender a core's load and the
+    # slave measured 11.4 % late ticks in CI. Batched puts (Zenoh packs each 0.5 ms burst
+    # into a few writes, ≈ 20 µs) still deliver every command as its own sample.
+    m = FakeMaster(endpoint, express=False)
     try:
         m.engage()
         s0 = obs.last_state()
