@@ -86,30 +86,37 @@ class Route:
         s = min(max(s, 0.0), self.length)
         i = int(np.searchsorted(self.s, s, side="right")) - 1
         i = min(max(i, 0), len(self.s) - 2)
-        span = self.s[i + 1] - self.s[i]
-        f = 0.0 if span <= 0.0 else (s - self.s[i]) / span
-        p = self.points[i] + f * (self.points[i + 1] - self.points[i])
-        return float(p[0]), float(p[1])
+        s0, s1 = self.s[i : i + 2].tolist()
+        (ax, ay), (bx, by) = self.points[i : i + 2].tolist()
+        span = s1 - s0
+        f = 0.0 if span <= 0.0 else (s - s0) / span
+        return ax + f * (bx - ax), ay + f * (by - ay)
 
     def project(self, p: Vec2, s_lo: float, s_hi: float) -> tuple[float, float]:
         """(arc length, distance [m]) of the point of the route nearest ``p`` with s in
         [s_lo, s_hi] (the operator follows the route onwards, never jumps back far)."""
-        a, b = self.points[:-1], self.points[1:]
-        keep = (self.s[1:] >= s_lo) & (self.s[:-1] <= s_hi)
-        if not keep.any():
-            keep[-1] = True
-        idx = np.flatnonzero(keep)
-        a, b = a[idx], b[idx]
-        e = b - a
-        len2 = (e * e).sum(axis=1)
-        q = np.array(p, dtype=float)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            f = np.where(len2 > 0.0, ((q - a) * e).sum(axis=1) / len2, 0.0)
-        f = np.clip(f, 0.0, 1.0)
-        d = np.hypot(*(a + f[:, None] * e - q).T)
-        k = int(np.argmin(d))
-        s = float(self.s[idx[k]] + f[k] * math.sqrt(len2[k]))
-        return min(max(s, s_lo), s_hi), float(d[k])
+        # The segments i with s[i+1] >= s_lo and s[i] <= s_hi: one contiguous run, since s
+        # never decreases (found by bisection: a route is hundreds of segments). The window
+        # holds a few dozen, so plain floats beat numpy's per-call overhead here (this runs
+        # twice per state the goal-seeking operator receives).
+        lo = int(np.searchsorted(self.s[1:], s_lo, side="left"))
+        hi = int(np.searchsorted(self.s[:-1], s_hi, side="right"))
+        if hi <= lo:
+            lo, hi = len(self.s) - 2, len(self.s) - 1
+        pts: list[list[float]] = self.points[lo : hi + 1].tolist()
+        arc: list[float] = self.s[lo:hi].tolist()
+        qx, qy = float(p[0]), float(p[1])
+        best_d = best_s = math.nan
+        for j in range(hi - lo):
+            (ax, ay), (bx, by) = pts[j], pts[j + 1]
+            ex, ey = bx - ax, by - ay
+            len2 = ex * ex + ey * ey
+            f = ((qx - ax) * ex + (qy - ay) * ey) / len2 if len2 > 0.0 else 0.0
+            f = 0.0 if f < 0.0 else 1.0 if f > 1.0 else f
+            d = math.hypot(ax + f * ex - qx, ay + f * ey - qy)
+            if j == 0 or d < best_d:  # the first nearest, as numpy's argmin
+                best_d, best_s = d, arc[j] + f * math.sqrt(len2)
+        return min(max(best_s, s_lo), s_hi), best_d
 
 
 class _Graph:
