@@ -1,10 +1,10 @@
 """Round trip cmd → feedback between the real daemons, and a raw Zenoh ping-pong for scale.
 
-Usage: python -m bench.bench_link [--seconds S] [--no-phase-lock]
+Usage: python -m bench.bench_link [--seconds S] [--no-phase-lock] [--realtime]
 Starts `teleop slave` and `teleop master` (simulated Omni, stylus still, deadman on) on a
 free loopback port, reads the master's RTT summary (from the echoed cmd_stamp, master clock;
 all of the run, the phase lock's search at the start included; --no-phase-lock: the master
-sends on its own phase),
+sends on its own phase; --realtime: both daemons' loops at SCHED_FIFO, which needs root),
 then runs a raw ping-pong of a 128-byte payload between this process and a second Python
 process at 1 kHz. Prints p50/p99 of both and their ratio.
 """
@@ -44,7 +44,9 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def daemons(seconds: float, phase_lock: bool = True) -> tuple[float, float, int, str]:
+def daemons(
+    seconds: float, phase_lock: bool = True, realtime: bool = False
+) -> tuple[float, float, int, str]:
     ep = f"tcp/127.0.0.1:{free_port()}"
     with tempfile.TemporaryDirectory() as tmp:
         config = Path(tmp) / "master.toml"
@@ -55,7 +57,8 @@ def daemons(seconds: float, phase_lock: bool = True) -> tuple[float, float, int,
             f"[[segments]]\nduration = {seconds}\ndeadman = true\n"
         )
         base = [sys.executable, "-m", "common.cli", "--log-level", "warning"]
-        slave = subprocess.Popen([*base, "slave", "--world", "office", "--listen", ep])
+        rt = ["--realtime"] if realtime else []
+        slave = subprocess.Popen([*base, "slave", "--world", "office", "--listen", ep, *rt])
         try:
             time.sleep(2.0)
             out = subprocess.run(
@@ -70,6 +73,7 @@ def daemons(seconds: float, phase_lock: bool = True) -> tuple[float, float, int,
                     str(config),
                     "--connect",
                     ep,
+                    *rt,
                 ],
                 capture_output=True,
                 text=True,
@@ -131,8 +135,13 @@ def main() -> None:
         action="store_true",
         help="the master sends on its own phase ([phase_lock] enabled = false)",
     )
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run both daemons with --realtime (SCHED_FIFO loops; needs root or rtprio)",
+    )
     args = parser.parse_args()
-    d50, d99, dn, phase = daemons(args.seconds, not args.no_phase_lock)
+    d50, d99, dn, phase = daemons(args.seconds, not args.no_phase_lock, args.realtime)
     r50, r99, rn = ping_pong(args.seconds)
     print(f"daemons cmd->feedback RTT: p50 {d50:.3f} ms  p99 {d99:.3f} ms  ({dn} samples)")
     print(f"master phase at the end:   {phase}")
