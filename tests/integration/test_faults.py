@@ -12,7 +12,6 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-import os
 import signal
 import time
 from pathlib import Path
@@ -418,6 +417,10 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         assert steps.min() >= 1 and steps.mean() >= 4
         assert all(b >= a for a, b in itertools.pairwise(echoes))
         assert not {"stale_seq", "foreign_session"} & set(s1.rejects)
+        # and the flood really reached it, one sample per command (not coalesced on the way):
+        # at ≈ 10 per tick most of them are superseded by a newer one of the same tick
+        superseded = s1.rejects.get("superseded", 0) - s0.rejects.get("superseded", 0)
+        assert superseded >= 0.5 * n, f"{superseded} of {n} commands superseded"
         assert s1.speed[0] > 0.2
     finally:
         m.close()
