@@ -389,7 +389,13 @@ def drive_forward(st: Stack, p: Page, speed: float = 0.2) -> float:
     grab_stylus_forward(st, p, 0.03)
     wait_until(lambda: st.facts()["stylus"]["dragging"], "the master to see the stylus dragged")
     try:
-        st.observer.wait_for(lambda: st.state().speed[0] > speed, TIMEOUT, f"v > {speed} m/s")
+        # any state since the drag began: near a wall the robot is that fast for only a
+        # couple of seconds, which a stalled page can make the checks above outlast
+        st.observer.wait_for(
+            lambda: any(s.speed[0] > speed for s in st.states_since(t0)),
+            TIMEOUT,
+            f"v > {speed} m/s since the drag began",
+        )
     except AssertionError as exc:
         s, facts = st.state(), st.facts()
         raise AssertionError(
