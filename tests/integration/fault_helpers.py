@@ -115,8 +115,8 @@ class FakeMaster:
         *,
         express: bool = True,
     ) -> None:
-        """``express=False`` lets Zenoh batch a burst of puts into one write (the flood
-        test: on this VM an express put costs ≈ 53 µs of CPU, a batched one ≈ 20 µs)."""
+        """``express=False`` lets Zenoh batch a burst of puts into a few writes: about a
+        third of the CPU per put of express ones here (``python -m bench.bench_put``)."""
         self.keys = Keys(robot)
         self.session_id = session_id or new_session_id()
         self.session = zenoh.open(make_config("peer", listen=[], connect=[endpoint]))

@@ -377,10 +377,9 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     base = overrun_rate(obs, 3.0)
     base_hz = obs.last_state().loop_hz
-    # The sender must not take the slave's CPU on a 2-core box: express puts (one write
-    # syscall each, ≈ 53 µs of CPU here) made the Python sender a core's load and the
-    # slave measured 11.4 % late ticks in CI. Batched puts (Zenoh packs each 0.5 ms burst
-    # into a few writes, ≈ 20 µs) still deliver every command as its own sample.
+    # The sender must not take the slave's CPU on a 2-core box: with express puts it took a
+    # core and the slave measured 11.4 % late ticks in CI. Batched puts (FakeMaster) still
+    # deliver every command as its own sample (checked below).
     m = FakeMaster(endpoint, express=False)
     try:
         m.engage()
@@ -405,8 +404,8 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
             f"flood {rate:.0f} cmd/s: overruns {100 * base:.1f} % idle, {100 * flood:.1f} % "
             f"flooded; echoed seq advances {steps.mean():.1f} per change"
         )
-        # the Python sender reached 6.2 kHz on the loaded 2-core CI box (aims at 10 kHz):
-        # still ≥ 5 commands per slave tick, a flood
+        # the sender aims at 10 kHz (9.99 kHz measured on the 2-core box); a loaded box may
+        # slow it, and ≥ 5 commands per slave tick is still a flood
         assert rate >= 5000
         # Budget as the malformed flood: at most 10 points of late ticks over idle
         assert flood <= base + 0.10

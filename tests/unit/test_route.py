@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -68,3 +70,31 @@ def test_route_geometry_helpers() -> None:
     s, _ = r.project((1.0, 0.5), 2.5, 4.0)  # only onwards from 2.5 m
     assert s == pytest.approx(2.5)
     assert Route.through([(1.0, 1.0)]).length == 0.0
+
+
+def test_project_searches_exactly_the_window_and_falls_back_to_the_last_segment() -> None:
+    """The window's segments (s[i+1] ≥ s_lo and s[i] ≤ s_hi) against a brute-force search."""
+    rng = np.random.default_rng(3)
+    r = Route.through(np.cumsum(rng.normal(0.0, 0.2, (300, 2)), axis=0))
+
+    def brute(q: tuple[float, float], lo: float, hi: float) -> tuple[float, float]:
+        best = (math.inf, 0.0)
+        segs = [i for i in range(len(r.s) - 1) if r.s[i + 1] >= lo and r.s[i] <= hi]
+        for i in segs or [len(r.s) - 2]:
+            a, b = r.points[i], r.points[i + 1]
+            e = b - a
+            f = min(max(float(np.dot(np.asarray(q) - a, e) / np.dot(e, e)), 0.0), 1.0)
+            d = float(np.hypot(*(a + f * e - q)))
+            if d < best[0]:
+                best = (d, float(r.s[i] + f * np.hypot(*e)))
+        return min(max(best[1], lo), hi), best[0]
+
+    for _ in range(200):
+        q = (float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)))
+        lo = float(rng.uniform(-2.0, r.length + 2.0))
+        for window in ((lo, lo + 2.5), (lo, lo), (r.length + 1.0, r.length + 3.0)):
+            assert r.project(q, *window) == pytest.approx(brute(q, *window), abs=1e-9)
+    for k in range(5, 295, 7):  # window ends on a vertex: the segment starting there counts
+        mid = tuple(0.5 * (r.points[k] + r.points[k + 1]))
+        window = (float(r.s[k]) - 1.0, float(r.s[k]))
+        assert r.project(mid, *window) == pytest.approx(brute(mid, *window), abs=1e-9)
