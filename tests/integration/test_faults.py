@@ -498,6 +498,17 @@ def ramp_times(statuses: list[MasterStatus], t0: float, full: float) -> tuple[fl
     return first(0.2), first(0.9)
 
 
+def assert_ramped(r20: float, r90: float) -> None:
+    """The force came in over ~1 s (``engage_ramp``), not as a step.
+
+    The 20 → 90 % span is judged, not the 20 % time alone: ``t0`` is the first status seen
+    after the event, and a status can be stamped up to a loop stall after it (CI once saw the
+    20 % point 99.9 ms after the first engaged status). An ideal ramp spans 0.7 s; a step spans
+    one status period (20 ms); the bound leaves 0.3 s for stalls and status granularity.
+    """
+    assert r90 - r20 >= 0.4 and r90 >= 0.7, (r20, r90)
+
+
 def norm(v: tuple[float, float, float]) -> float:
     return math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
 
@@ -528,7 +539,7 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
         t_engage = next(s.stamp for _, s in obs.status if s.engaged)
         obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 5, "full force")
         r20, r90 = ramp_times([s for _, s in obs.status], t_engage, 2.0)
-        assert r20 >= 0.1 and r90 >= 0.7, (r20, r90)  # ramped in over ~1 s, not a step
+        assert_ramped(r20, r90)
         # the largest valid force (1e6 N world) is clamped to 3.3 N
         fake.payload = lambda: fake.feedback((1e6, 0.0))
         obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 3.29, 5, "clamped force")
@@ -545,7 +556,7 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
         fake.payload = lambda: fake.feedback((20.0, 0.0))
         obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 5, "force back")
         r20, r90 = ramp_times(obs.status_since(t_good), t_good, 2.0)
-        assert r20 >= 0.1 and r90 >= 0.7, (r20, r90)
+        assert_ramped(r20, r90)
         # stale (silence): faded to zero after stale_after + stale_ramp
         t_quiet = time.monotonic()
         fake.payload = lambda: None
