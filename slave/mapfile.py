@@ -231,7 +231,7 @@ class _Parser:
                 )
             flat.extend(parts)
         try:
-            values = np.array(flat, dtype=float)
+            values: FloatArray | None = np.array(flat, dtype=np.float64)
         except ValueError:
             values = None
         if values is None or not np.all(np.isfinite(values)):
@@ -246,7 +246,8 @@ class _Parser:
             raise self.fail(
                 f"{key} says {declared} but the {name} section has {len(rows)} rows", at
             )
-        return values.reshape(-1, width) * MM
+        out: FloatArray = values.reshape(-1, width) * MM
+        return out
 
 
 def _put(table: dict[str, Pose], label: str, pose: Pose) -> None:
