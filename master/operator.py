@@ -151,7 +151,7 @@ def parse_script(text: str, source: str = "<script>") -> OperatorScript:
             segment = i
             segments.append(_segment(item, i))
         segment = None
-        return from_mapping(OperatorScript, {**data, "segments": segments})
+        return from_mapping(OperatorScript, {**data, "segments": tuple(segments)})
     except ConfigError as exc:
         msg = str(exc)
         head = msg.removeprefix("unknown key ").split(" ", 1)[0]
