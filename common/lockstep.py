@@ -24,13 +24,15 @@ each state, so the CSV's F_o/F_v are of that tick); ``full_rate`` records all of
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gc
 import json
 import logging
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Final, NamedTuple
 
@@ -235,6 +237,22 @@ def run_meta(sc: Scenario, seed: int, mode: str) -> dict[str, Any]:
 Progress = Callable[[float], None]
 
 
+@contextlib.contextmanager
+def gc_frozen() -> Iterator[None]:
+    """Keep what exists now (map, world, route, recorder) out of the cyclic GC while inside.
+
+    The loop allocates millions of short-lived tuples and floats; without this, every older-
+    generation collection walks the whole world too (measured: 5 % of a run's CPU in
+    ``gc_collect_main``). The daemons do the same in :func:`common.rate.prepare_loop`.
+    """
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def run_lockstep(
     sc: Scenario,
     out_dir: str | Path,
@@ -291,7 +309,7 @@ def run_lockstep(
     rest_ticks = 0
     pbar = _progress(sc, progress)
     wall0 = time.perf_counter()
-    with Recorder(out, run_meta(sc, seed, "lockstep")) as rec:
+    with Recorder(out, run_meta(sc, seed, "lockstep")) as rec, gc_frozen():
         rec.event(0.0, "start", f"{sc.name} seed {seed}, lockstep; {why}")
         k = 0
         for k in range(n_ticks):

@@ -20,6 +20,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 import pymunk
+from pymunk import _chipmunk  # type: ignore[attr-defined]
 
 from common.config import param, validate
 from slave.mapfile import FloatArray
@@ -79,10 +80,20 @@ class RayCaster(Protocol):
 
 
 class PymunkCaster:
-    """One pymunk ``segment_query_first`` per ray, against the world's shapes only."""
+    """One chipmunk segment query per ray, against the world's shapes only.
+
+    Calls chipmunk's ``cpSpaceSegmentQueryFirst`` through pymunk's cffi binding with one
+    preallocated result struct, which is what ``Space.segment_query_first`` does less the
+    per-call allocation and the result objects it builds (2.5 → 0.6 µs a ray; the sweep casts
+    ~2 000 rays a second). pymunk's binding is internal, so pyproject.toml bounds pymunk to
+    the major version this was written for, and ``tests/unit/test_laser.py`` checks these
+    ranges against the public query and against the numpy caster.
+    """
 
     def __init__(self, space: pymunk.Space, range_max: float) -> None:
-        self._query = space.segment_query_first
+        self._space = space._space
+        self._query = _chipmunk.lib.cpSpaceSegmentQueryFirst
+        self._info = _chipmunk.ffi.new("cpSegmentQueryInfo *")
         self._filter = pymunk.ShapeFilter(mask=WORLD_CATEGORY)
         self._range_max = range_max
 
@@ -90,10 +101,16 @@ class PymunkCaster:
         r = self._range_max
         ex, ey = (ox + r * np.cos(angles)).tolist(), (oy + r * np.sin(angles)).tolist()
         out = []
-        start, query, filt = (ox, oy), self._query, self._filter
+        start, query, space, filt, info = (
+            (ox, oy),
+            self._query,
+            self._space,
+            self._filter,
+            self._info,
+        )
         for x, y in zip(ex, ey, strict=True):
-            info = query(start, (x, y), 0.0, filt)
-            out.append(r if info is None else info.alpha * r)
+            hit = query(space, start, (x, y), 0.0, filt, info)
+            out.append(info.alpha * r if hit else r)
         return np.array(out)
 
 

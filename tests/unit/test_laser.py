@@ -6,12 +6,13 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pymunk
 import pytest
 
 from common.errors import ConfigError
-from slave.laser import DEFAULT_METHOD, RANGE_MAX_MM_MODE, Laser, LaserParams
+from slave.laser import DEFAULT_METHOD, RANGE_MAX_MM_MODE, Laser, LaserParams, PymunkCaster
 from slave.mapfile import MapData, Pose, load_map, parse_map, shipped_maps
-from slave.world import Obstacles, World, merge_squares
+from slave.world import WORLD_CATEGORY, Obstacles, World, merge_squares
 
 MAPS = shipped_maps()
 EXACT = LaserParams(range_noise=0.0, angle_noise=0.0)
@@ -219,3 +220,19 @@ def test_merged_rectangles_cover_exactly_the_squares() -> None:
     in_y = (pts[:, None, 1] > rects[:, 1]) & (pts[:, None, 1] < rects[:, 3])
     inside = in_x & in_y
     assert np.all(inside.sum(axis=1) == 1)  # every square in exactly one rectangle
+
+
+def test_the_direct_chipmunk_query_matches_pymunks_public_one(office: World) -> None:
+    """PymunkCaster calls pymunk's cffi binding; the public Space API must give the same hits."""
+    caster = PymunkCaster(office.space, 32.767)
+    public = pymunk.ShapeFilter(mask=WORLD_CATEGORY)
+    angles = np.linspace(-math.pi, math.pi, 721)
+    for ox, oy in [(5.5, 1.5), (5.5, 7.6), (2.0, 3.0)]:
+        got = caster.cast(ox, oy, angles)
+        want = []
+        for a in angles:
+            end = (ox + 32.767 * math.cos(a), oy + 32.767 * math.sin(a))
+            info = office.space.segment_query_first((ox, oy), end, 0.0, public)
+            want.append(32.767 if info is None else info.alpha * 32.767)
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12)
+        assert np.count_nonzero(got < 32.767) > 100  # walls seen, not all misses
