@@ -4,15 +4,26 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The per-tick modules compiled with mypyc (common/native.py); the manifest is the build's stamp.
+NATIVE := common/_native.json
+NATIVE_SOURCES := $(shell $(PYTHON) tools/native.py sources)
 
-.PHONY: demo test lint typecheck system-deps bench clean
+.PHONY: demo test lint typecheck system-deps bench clean native clean-native
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
-demo: $(STAMP)
+$(NATIVE): $(STAMP) tools/native.py common/native.py $(NATIVE_SOURCES)
+	$(BIN)/python tools/native.py build
+
+native: $(NATIVE)
+
+clean-native:
+	$(PYTHON) tools/native.py clean
+
+demo: $(NATIVE)
 	$(BIN)/teleop demo
 
 lint: $(STAMP)
@@ -25,10 +36,11 @@ typecheck: $(STAMP)
 system-deps:
 	bash tools/system-deps.sh
 
-test: system-deps lint typecheck
+test: system-deps lint typecheck $(NATIVE)
+	$(BIN)/python tools/native.py status --quiet
 	$(BIN)/python -m pytest
 
-bench: $(STAMP)
+bench: $(NATIVE)
 	$(BIN)/python -m bench.bench_tick
 	$(BIN)/python -m bench.bench_codec
 	$(BIN)/python -m bench.bench_laser
@@ -36,5 +48,5 @@ bench: $(STAMP)
 	$(BIN)/python -m bench.bench_link
 	$(BIN)/python -m bench.bench_slave_loop
 
-clean:
+clean: clean-native
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

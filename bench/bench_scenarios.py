@@ -5,7 +5,10 @@ Runs each scenario in lockstep at its full length (recording into a temporary di
 figures) and prints simulated seconds per wall-clock second and per CPU second (the target is
 >= 20x on amroffice-tour). With --profile it runs each scenario once more with every stage of
 the tick wrapped in a timer and prints the microseconds per 1 ms control tick each one takes
-(the wrappers add ~0.3 us per call, so the profiled run is a little slower).
+(the wrappers add ~0.3 us per call, so the profiled run is a little slower). It also says how
+many of the per-tick modules ran compiled (``make native``, common/native.py); --profile needs
+the interpreted sources (``make clean-native``), since compiled code calls its functions
+directly and cannot be wrapped.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from contextlib import contextmanager
 from typing import Any
 
 import common.lockstep as lockstep
+from common import native
 from common.scenario import load_scenario, shipped_scenarios
 
 TARGET = 20.0
@@ -122,9 +126,16 @@ def main() -> None:
     parser.add_argument("--scenarios", nargs="+", default=list(shipped_scenarios()))
     parser.add_argument("--profile", action="store_true", help="also time every stage")
     args = parser.parse_args()
+    compiled = native.compiled()
+    if args.profile and compiled:
+        parser.error(
+            f"--profile wraps the tick's functions, which {len(compiled)} compiled modules "
+            "call directly: run `make clean-native` first (and `make native` after)"
+        )
     print(
         f"lockstep scenario runs, CPython {platform.python_version()} {platform.machine()}, "
-        f"1 ms control period, master at 1 kHz"
+        f"1 ms control period, master at 1 kHz, {len(compiled)} of {len(native.MODULES)} "
+        f"per-tick modules compiled with mypyc"
     )
     results: dict[str, float] = {}
     for name in args.scenarios:

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.config import from_mapping
 from common.errors import ConfigError
 from slave.perception import (
     PerceptionParams,
@@ -149,8 +150,10 @@ def test_perception_params_are_validated():
         PerceptionParams(sectors=0)
     with pytest.raises(ConfigError, match=r"perception\.sectors = 361 is out of range"):
         PerceptionParams(sectors=361)
-    with pytest.raises(ConfigError, match=r"perception\.sectors = 2\.5 must be an integer"):
-        PerceptionParams(sectors=2.5)  # type: ignore[arg-type]
+    # a wrong type from a config file is named (built directly, the compiled class raises
+    # TypeError before __post_init__ runs: mypy rejects such a call anyway)
+    with pytest.raises(ConfigError, match=r"perception\.sectors.*2\.5"):
+        from_mapping(PerceptionParams, {"sectors": 2.5}, "perception.")
 
 
 def test_perceive_sums_the_sector_forces():

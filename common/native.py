@@ -1,0 +1,142 @@
+"""The per-tick modules compiled ahead of time with mypyc, and the guard against stale builds.
+
+The 1 kHz code of both daemons (plant, laser, perception, control, the simulated Omni, the
+mapping, the force renderer, the passivity layer) is plain typed Python. ``make`` compiles the
+modules in :data:`MODULES` with mypyc (``tools/native.py``) into C extensions next to their
+sources (git-ignored); Python then imports the extension instead of the ``.py``. The code is
+the same, the interpreter overhead is gone: the lockstep runner runs about 1.7x faster
+(``python -m bench.bench_scenarios``, docs/scenarios.md).
+
+An extension built from an older version of its source would run the old code, silently. So
+the build records each source's SHA-256 in :data:`MANIFEST`, and each package's
+``__init__`` calls :func:`check`, which refuses to import a package whose extensions no
+longer match their sources. A tree with no extensions (a plain ``pip install``, or after
+``make clean-native``) runs interpreted and is not checked.
+
+Standalone on purpose (stdlib only, no package imports): ``tools/native.py`` loads it by path,
+before the packages can be imported.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import json
+import sys
+from pathlib import Path
+from typing import Final
+
+MODULES: Final = (
+    "common.delay_shim",
+    "common.lockstep",
+    "common.passivity",
+    "common.passivity_log",
+    "master.core",
+    "master.force_render",
+    "master.goal_operator",
+    "master.mapping",
+    "master.messages_out",
+    "master.operator",
+    "master.route",
+    "master.sim_omni",
+    "slave.control",
+    "slave.dynamics",
+    "slave.laser",
+    "slave.lookahead",
+    "slave.messages_out",
+    "slave.perception",
+    "slave.potential",
+    "slave.sim",
+    "slave.supervisor",
+    "slave.sweep",
+    "slave.target",
+    "slave.virtual_obstacle",
+)
+"""Modules compiled by ``make native`` (each imported by the lockstep runner or a daemon's tick).
+
+Not here: modules that introspect their own classes at run time (``common.messages``: the
+recorder derives JSON schemas from its dataclass annotations), ``slave.world`` (compiled, its
+pymunk reference collision test disagreed with the interpreted one: not yet understood; its
+per-tick contact and clearance tests are ~8 % of a lockstep run) and everything off the tick.
+"""
+GROUP: Final = "common._native"
+"""mypyc group name: the shared runtime library is ``common/_native__mypyc*.so``."""
+ROOT: Final = Path(__file__).resolve().parent.parent
+"""The directory that holds the ``common``, ``master`` and ``slave`` packages."""
+MANIFEST: Final = ROOT / "common" / "_native.json"
+"""Written by the build: ``{module: SHA-256 of the source it was compiled from}``."""
+
+
+def source(module: str) -> Path:
+    return ROOT / (module.replace(".", "/") + ".py")
+
+
+def extensions(module: str) -> list[Path]:
+    """The compiled extension files of ``module`` present next to its source."""
+    src = source(module)
+    return [
+        p
+        for suffix in importlib.machinery.EXTENSION_SUFFIXES
+        if (p := src.with_name(src.stem + suffix)).exists()
+    ]
+
+
+def source_hash(module: str) -> str:
+    return hashlib.sha256(source(module).read_bytes()).hexdigest()
+
+
+def _manifest() -> dict[str, str]:
+    try:
+        data = json.loads(MANIFEST.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def built_modules(package: str) -> list[str]:
+    """Every module of ``package`` with an extension file beside its source, listed or not
+    (an extension left from an older :data:`MODULES` would still be imported)."""
+    suffixes = sorted(importlib.machinery.EXTENSION_SUFFIXES, key=len, reverse=True)
+    runtime = GROUP.rpartition(".")[2] + "__mypyc"
+    found = set()
+    folder = ROOT / package
+    for p in folder.iterdir() if folder.is_dir() else ():
+        suffix = next((x for x in suffixes if p.name.endswith(x)), None)
+        if suffix is not None and not p.name.startswith(runtime):
+            found.add(f"{package}.{p.name[: -len(suffix)]}")
+    return sorted(found)
+
+
+def stale(package: str) -> list[str]:
+    """Modules of ``package`` whose extension was not built from their current source."""
+    built = None
+    out = []
+    for module in built_modules(package):
+        if built is None:
+            built = _manifest()
+        if not source(module).exists() or built.get(module) != source_hash(module):
+            out.append(module)
+    return out
+
+
+def check(package: str) -> None:
+    """Refuse (ImportError) to import ``package`` if a compiled module of it is stale."""
+    bad = stale(package)
+    if bad:
+        files = ", ".join(str(extensions(m)[0].relative_to(ROOT)) for m in bad)
+        raise ImportError(
+            f"compiled module(s) {', '.join(bad)} no longer match their source ({files}): "
+            "run `make native` to rebuild them, or `make clean-native` to run the "
+            "interpreted sources"
+        )
+
+
+def compiled() -> list[str]:
+    """The modules of :data:`MODULES` that this process imported as compiled extensions."""
+    suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
+    return [
+        m
+        for m in MODULES
+        if (mod := sys.modules.get(m)) is not None
+        and str(getattr(mod, "__file__", "")).endswith(suffixes)
+    ]

@@ -1,0 +1,111 @@
+"""Build (or remove) the mypyc-compiled per-tick modules listed in common/native.py.
+
+Usage: python tools/native.py build | clean | sources | status [--quiet]
+
+``build`` compiles common.native.MODULES in place (C extensions next to the sources, one
+shared runtime library common/_native__mypyc*.so) and records each source's SHA-256 in
+common/_native.json, which the packages check on import. ``clean`` removes exactly those
+files, and any extension left from an earlier module list. ``sources`` prints the source
+paths (the Makefile's dependencies); ``status`` says which modules are compiled and current
+(exit 1 unless all are). Building needs mypy (the test extra) and a C compiler; running the
+result needs neither.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import ModuleType
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("common", "master", "slave")
+
+
+def load_native() -> ModuleType:
+    """common/native.py, loaded by path (the packages may refuse to import while stale)."""
+    spec = importlib.util.spec_from_file_location("_teleop_native", ROOT / "common/native.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def clean(native: ModuleType) -> list[Path]:
+    modules = {m for pkg in PACKAGES for m in native.built_modules(pkg)} | set(native.MODULES)
+    removed = [p for m in sorted(modules) for p in native.extensions(m)]
+    group = native.GROUP.replace(".", "/")
+    removed += sorted((ROOT / group).parent.glob(Path(group).name + "__mypyc*"))
+    removed += [native.MANIFEST] if native.MANIFEST.exists() else []
+    for p in removed:
+        p.unlink()
+    return removed
+
+
+def build(native: ModuleType) -> None:
+    from mypyc.build import mypycify  # the build needs mypy; running the result does not
+    from setuptools import Distribution
+
+    clean(native)
+    t0 = time.monotonic()
+    paths = [str(native.source(m).relative_to(ROOT)) for m in native.MODULES]
+    print(f"native: compiling {len(paths)} modules with mypyc (a C compiler runs; ~30-60 s)")
+    os.chdir(ROOT)
+    with tempfile.TemporaryDirectory(prefix="teleop-native-") as tmp:
+        ext = mypycify(paths, opt_level="3", group_name=native.GROUP, target_dir=f"{tmp}/c")
+        dist = Distribution({"name": "teleop-native", "ext_modules": ext})
+        dist.script_args = [
+            "-q",
+            "build_ext",
+            "--inplace",
+            "--build-temp",
+            f"{tmp}/obj",
+            "--parallel",
+            str(os.cpu_count() or 1),
+        ]
+        dist.parse_command_line()
+        dist.run_commands()
+    manifest = {m: native.source_hash(m) for m in native.MODULES}
+    native.MANIFEST.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    missing = [m for m in native.MODULES if not native.extensions(m)]
+    if missing:
+        sys.exit(f"native: the build produced no extension for {', '.join(missing)}")
+    print(f"native: {len(paths)} modules compiled in {time.monotonic() - t0:.0f} s")
+
+
+def main(argv: list[str]) -> int:
+    native = load_native()
+    cmd = argv[0] if argv else "status"
+    if cmd == "build":
+        build(native)
+    elif cmd == "clean":
+        for p in clean(native):
+            print(f"native: removed {p.relative_to(ROOT)}")
+    elif cmd == "sources":
+        print(" ".join(str(native.source(m).relative_to(ROOT)) for m in native.MODULES))
+    elif cmd == "status":
+        stale = {m for pkg in PACKAGES for m in native.stale(pkg)}
+        built = [m for m in native.MODULES if native.extensions(m) and m not in stale]
+        if "--quiet" not in argv:
+            for m in native.MODULES:
+                state = "stale" if m in stale else "compiled" if m in built else "source"
+                print(f"{m:28s} {state}")
+            for m in sorted(stale - set(native.MODULES)):
+                print(f"{m:28s} stale (no longer listed: `make native` removes it)")
+        print(
+            f"native: {len(built)} of {len(native.MODULES)} per-tick modules compiled and "
+            f"current, {len(stale)} stale"
+        )
+        return 1 if stale or len(built) < len(native.MODULES) else 0
+    else:
+        print(__doc__, file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
