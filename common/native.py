@@ -4,7 +4,7 @@ The 1 kHz code of both daemons (plant, laser, perception, control, the simulated
 mapping, the force renderer, the passivity layer) is plain typed Python. ``make`` compiles the
 modules in :data:`MODULES` with mypyc (``tools/native.py``) into C extensions next to their
 sources (git-ignored); Python then imports the extension instead of the ``.py``. The code is
-the same, the interpreter overhead is gone: the lockstep runner runs about 1.7x faster
+the same, the interpreter overhead is gone: the lockstep runner runs about 1.8x faster
 (``python -m bench.bench_scenarios``, docs/scenarios.md).
 
 An extension built from an older version of its source would run the old code, silently. So
@@ -51,13 +51,16 @@ MODULES: Final = (
     "slave.sweep",
     "slave.target",
     "slave.virtual_obstacle",
+    "slave.world",
 )
 """Modules compiled by ``make native`` (each imported by the lockstep runner or a daemon's tick).
 
 Not here: modules that introspect their own classes at run time (``common.messages``: the
-recorder derives JSON schemas from its dataclass annotations), ``slave.world`` (compiled, its
-pymunk reference collision test disagreed with the interpreted one: not yet understood; its
-per-tick contact and clearance tests are ~8 % of a lockstep run) and everything off the tick.
+recorder derives JSON schemas from its dataclass annotations) and everything off the tick.
+
+mypyc compiles ``functools.cached_property`` as a plain property that re-runs on every access
+(python/mypy PR 21611); ``slave.world`` used one and got a new pymunk space per access, so
+listed modules must not use it (``tests/unit/test_native.py`` checks).
 """
 GROUP: Final = "common._native"
 """mypyc group name: the shared runtime library is ``common/_native__mypyc*.so``."""

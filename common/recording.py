@@ -30,6 +30,7 @@ from types import TracebackType
 from typing import Any, Final
 
 import numpy as np
+import orjson
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
@@ -172,10 +173,10 @@ def _finite(x: Any) -> Any:
 
 
 def _dumps(payload: Mapping[str, Any]) -> bytes:
-    try:
-        return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
-    except ValueError:  # NaN/inf is not JSON (Foxglove would reject the message): null it
-        return json.dumps(_finite(payload), separators=(",", ":")).encode()
+    """Compact JSON of one message. orjson writes NaN and ±inf as null (they are not JSON, and
+    Foxglove would reject the message) and floats in their shortest round-trip form, as
+    ``json`` does, at a fraction of its cost (``python -m bench.bench_recording``)."""
+    return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def _ns(t: float) -> int:

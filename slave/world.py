@@ -15,7 +15,6 @@ geometry (for ray queries and as a reference); it is built on first use.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 import math
 from typing import Any
@@ -464,6 +463,7 @@ class World:
         self._square_corners = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
         # If an obstacle lay inside the box, some outline sample would be within this of it.
         self._inner = min(self._a, self._b) + (0.5 + math.sqrt(2.0)) * grid_spacing
+        self._pymunk_parts: tuple[pymunk.Space, pymunk.Body, pymunk.Poly] | None = None
 
     # -- exact-enough fast queries -------------------------------------------------------------
 
@@ -575,29 +575,33 @@ class World:
 
     # -- pymunk ------------------------------------------------------------------------------
 
-    @functools.cached_property
     def _pymunk(self) -> tuple[pymunk.Space, pymunk.Body, pymunk.Poly]:
-        space = build_space(self.obstacles)
-        body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-        shape = pymunk.Poly(body, list(self.robot.footprint))
-        shape.filter = pymunk.ShapeFilter(categories=ROBOT_CATEGORY)
-        space.add(body, shape)
-        return space, body, shape
+        # Built on first use and kept in a plain attribute, not functools.cached_property:
+        # mypyc compiles that as a property that re-runs on every access (python/mypy PR
+        # 21611), which gave every place_robot a new space.
+        if self._pymunk_parts is None:
+            space = build_space(self.obstacles)
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            shape = pymunk.Poly(body, list(self.robot.footprint))
+            shape.filter = pymunk.ShapeFilter(categories=ROBOT_CATEGORY)
+            space.add(body, shape)
+            self._pymunk_parts = (space, body, shape)
+        return self._pymunk_parts
 
     @property
     def space(self) -> pymunk.Space:
         """The world in pymunk: static obstacles plus the robot's kinematic footprint body."""
-        return self._pymunk[0]
+        return self._pymunk()[0]
 
     @property
     def robot_body(self) -> pymunk.Body:
         """Kinematic body carrying the footprint (see :meth:`place_robot`)."""
-        return self._pymunk[1]
+        return self._pymunk()[1]
 
     @property
     def robot_shape(self) -> pymunk.Poly:
         """The footprint box (category :data:`ROBOT_CATEGORY`)."""
-        return self._pymunk[2]
+        return self._pymunk()[2]
 
     def place_robot(self, x: float, y: float, phi: float) -> None:
         """Move the pymunk footprint body to pose (x, y, phi)."""

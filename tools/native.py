@@ -53,7 +53,7 @@ def build(native: ModuleType) -> None:
     clean(native)
     t0 = time.monotonic()
     paths = [str(native.source(m).relative_to(ROOT)) for m in native.MODULES]
-    print(f"native: compiling {len(paths)} modules with mypyc (a C compiler runs; ~30-60 s)")
+    print(f"native: compiling {len(paths)} modules with mypyc (a C compiler runs; 1-2 minutes)")
     os.chdir(ROOT)
     with tempfile.TemporaryDirectory(prefix="teleop-native-") as tmp:
         ext = mypycify(paths, opt_level="3", group_name=native.GROUP, target_dir=f"{tmp}/c")

@@ -537,7 +537,8 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
         start_master_on_fake_slave(procs, endpoint, tmp_path, obs)
         obs.wait_for(lambda: any(s.engaged for _, s in obs.status), 20, "engaged")
         t_engage = next(s.stamp for _, s in obs.status if s.engaged)
-        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 5, "full force")
+        # 15 s, not the 1 s ramp: a natural loop fault on a busy box restarts the ramp
+        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 15, "full force")
         r20, r90 = ramp_times([s for _, s in obs.status], t_engage, 2.0)
         assert_ramped(r20, r90)
         # the largest valid force (1e6 N world) is clamped to 3.3 N
@@ -554,7 +555,7 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
         # good feedback again: the force ramps in from zero
         t_good = time.monotonic()
         fake.payload = lambda: fake.feedback((20.0, 0.0))
-        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 5, "force back")
+        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 15, "force back")
         r20, r90 = ramp_times(obs.status_since(t_good), t_good, 2.0)
         assert_ramped(r20, r90)
         # stale (silence): faded to zero after stale_after + stale_ramp
@@ -586,12 +587,28 @@ def test_a_haptic_loop_overrun_zeroes_the_force_and_raises_a_fault(
             procs, endpoint, tmp_path, obs, "--inject-fault", "master-stall@4,5"
         )
         obs.wait_for(lambda: any(s.engaged for _, s in obs.status), 20, "engaged")
-        obs.wait_for(
-            lambda: any(s.fault == "loop_overrun" for _, s in obs.status), 10, "loop fault"
-        )
-        with obs.cond:  # by seq: zenoh may run the observer's callbacks on several threads
-            statuses = sorted((s for _, s in obs.status), key=lambda s: s.seq)
-        i = next(k for k, s in enumerate(statuses) if s.fault == "loop_overrun")
+
+        def by_seq() -> list[MasterStatus]:  # zenoh may run the callbacks on several threads
+            with obs.cond:
+                return sorted((s for _, s in obs.status), key=lambda s: s.seq)
+
+        def raised_at(statuses: list[MasterStatus]) -> int | None:
+            """The first status that raised a loop fault after one that had not (on a slow box
+            the very first status may already carry a natural one, with nothing before it)."""
+            return next(
+                (
+                    k
+                    for k in range(1, len(statuses))
+                    if statuses[k].fault == "loop_overrun"
+                    and statuses[k].faults > statuses[k - 1].faults
+                ),
+                None,
+            )
+
+        obs.wait_for(lambda: raised_at(by_seq()) is not None, 10, "loop fault")
+        statuses = by_seq()
+        i = raised_at(statuses)
+        assert i is not None
         before, raised = statuses[i - 1], statuses[i]
         assert raised.overruns > before.overruns and raised.faults > before.faults
         # the stalled ticks' overruns may straddle two status windows
@@ -602,8 +619,14 @@ def test_a_haptic_loop_overrun_zeroes_the_force_and_raises_a_fault(
         # the force went to zero (within max_force / max_step ticks) and then ramped back in
         zero_at = next(s.stamp for s in after if s.force_min == 0.0) - t_fault
         assert zero_at <= RENDER.max_force / RENDER.max_step / 1000 + 0.02 + SCHED_SLACK
-        assert norm(obs.status[-1][1].force) > 0.5
-        assert_force_path_bounds(statuses + after)
+        # Ramped back in: > 0.5 N of the 2 N comes 0.25 s into the 1 s ramp. On a busy box a
+        # natural overrun of the master's loop can raise the fault again and restart the ramp
+        # (CI saw faults=6 within 1.5 s), so wait for the force instead of reading it at a time.
+        t_zero = t_fault + zero_at
+        obs.wait_for(
+            lambda: any(norm(s.force) > 0.5 for s in obs.status_since(t_zero)), 10, "force back"
+        )
+        assert_force_path_bounds(statuses + obs.status_since(t_fault - 0.021))
         print(
             f"stall: fault raised, force zero {1e3 * zero_at:.0f} ms later, overruns "
             f"{raised.overruns}"

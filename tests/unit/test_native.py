@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import importlib
 import importlib.machinery
 import importlib.util
@@ -117,3 +118,16 @@ def test_an_extension_no_longer_listed_is_refused_too(tree: Tree) -> None:
     assert mod.stale("slave") == ["slave.unlisted"]
     with pytest.raises(ImportError, match=r"slave\.unlisted"):
         mod.check("slave")
+
+
+def test_no_compiled_module_uses_cached_property() -> None:
+    """mypyc compiles functools.cached_property as a property that re-runs every access."""
+    offenders = [
+        f"{m}:{node.lineno}"
+        for m in native.MODULES
+        for node in ast.walk(ast.parse(native.source(m).read_text(encoding="utf-8")))
+        if isinstance(node, ast.FunctionDef)
+        for dec in node.decorator_list
+        if ast.unparse(dec).endswith("cached_property")
+    ]
+    assert offenders == []
