@@ -148,7 +148,10 @@ class SlaveNode:
             token = session.liveliness().declare_token(self.keys.alive_slave)
             link = self.link
             fb = session.declare_publisher(self.keys.feedback, express=True)
-            st = session.declare_publisher(self.keys.state)
+            # express: a batched state could still sit in zenoh's transmit batch when the
+            # session closes after the last one ("stopped", "shutdown"), and be lost (seen once
+            # in CI); at 50 Hz express costs ~2 ms more CPU a second (bench.bench_put)
+            st = session.declare_publisher(self.keys.state, express=True)
             sc = session.declare_publisher(self.keys.scan)
             cmds = session.declare_subscriber(self.keys.cmd, zenoh.handlers.RingChannel(CMD_RING))
             subs: list[zenoh.Subscriber[Any]] = [
