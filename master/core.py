@@ -43,6 +43,11 @@ class MasterParams:
         "(50-100 us) at the cost of that share of a CPU; 0 sleeps only",
     )  # fmt: skip
     link_timeout: float = param(0.25, 0.01, 10.0, doc="link down without feedback this long [s]")
+    overrun_factor: float = param(
+        1.5, 1.1, 10.0,
+        doc="two consecutive tick periods over this many nominal periods are a loop fault: "
+        "the device force is zeroed and ramps in again",
+    )  # fmt: skip
     mapping: MappingParams = dataclasses.field(default_factory=MappingParams)
     render: ForceRenderParams = dataclasses.field(default_factory=ForceRenderParams)
     omni: OmniParams = dataclasses.field(default_factory=OmniParams)

@@ -34,7 +34,6 @@ from master.mapping import MappedCommand
 from master.messages_out import cmd_msg, rtt_ms, slave_refuses
 from master.phase_lock import PhaseLock
 from master.status import (
-    OVERRUN_FACTOR,
     MasterStatus,
     StatusTracker,
     encode_status,
@@ -80,7 +79,7 @@ class MasterNode:
         self.zenoh_config = zenoh_config
         self.shim = (shim or ShimParams()).make()
         self.link = Link(self.shim)
-        self.status = StatusTracker(1.0 / params.rate)
+        self.status = StatusTracker(1.0 / params.rate, params.overrun_factor)
         self.status_seq = 0
         self.last_echo: tuple[int, float] = (-1, 0.0)
         """(cmd_seq, RTT ms) of the newest command whose round trip was recorded."""
@@ -252,7 +251,7 @@ class MasterNode:
                     log.warning(
                         "haptic loop overrun: two periods over %.1f x %.1f ms; device force "
                         "zeroed, ramping in again (%d such faults so far)",
-                        OVERRUN_FACTOR,
+                        self.params.overrun_factor,
                         1e3 * dt,
                         self.status.loop_faults,
                     )

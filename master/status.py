@@ -134,7 +134,8 @@ def decode_status(data: bytes | bytearray | memoryview) -> MasterStatus:
 
 
 OVERRUN_FACTOR: Final = 1.5
-"""A tick period longer than this many nominal periods counts toward a loop fault."""
+"""A tick period longer than this many nominal periods counts toward a loop fault (the default
+of ``MasterParams.overrun_factor``)."""
 LOOP_OVERRUN: Final = "loop_overrun"
 """``MasterStatus.fault`` after two consecutive periods over ``OVERRUN_FACTOR`` × nominal."""
 
@@ -143,11 +144,12 @@ class StatusTracker:
     """Per-tick bookkeeping of the master loop behind :class:`MasterStatus` (no I/O, no clock).
 
     :meth:`tick` returns True when two consecutive tick periods exceeded
-    ``OVERRUN_FACTOR`` × ``period_s``: the caller then zeroes the force (``MasterCore.fault``).
+    ``overrun_factor`` × ``period_s``: the caller then zeroes the force (``MasterCore.fault``).
     """
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, overrun_factor: float = OVERRUN_FACTOR) -> None:
         self.period_s = period_s
+        self.overrun_factor = overrun_factor
         self._prev_t: float | None = None
         self._long = 0
         self._prev_f: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -165,7 +167,7 @@ class StatusTracker:
         """Account one tick starting at ``now`` [s] that rendered ``force`` [N]."""
         faulted = False
         if self._prev_t is not None:
-            if now - self._prev_t > OVERRUN_FACTOR * self.period_s:
+            if now - self._prev_t > self.overrun_factor * self.period_s:
                 self._long += 1
                 if self._long == 2:
                     self.fault = LOOP_OVERRUN

@@ -514,12 +514,12 @@ def norm(v: tuple[float, float, float]) -> float:
 
 
 def start_master_on_fake_slave(  # type: ignore[no-untyped-def]
-    procs, endpoint: str, tmp_path: Path, obs: FaultObserver, *extra: str
+    procs, endpoint: str, tmp_path: Path, obs: FaultObserver, *extra: str, config: str = ""
 ) -> Proc:
     # link_timeout 2 s: the 0.5 s of rejected feedback below fades the force (stale) without
     # dropping the link, so the re-ramp after it is seen without a new deadman edge
     cfg = tmp_path / "master.toml"
-    cfg.write_text("link_timeout = 2.0\n")
+    cfg.write_text("link_timeout = 2.0\n" + config)
     # --no-passivity: the fake slave books no channel energy (its counter stays 0), so the
     # master's channel controller would rightly damp away every force that moves the stylus;
     # these tests are about the renderer's bounds, the passivity layer has its own
@@ -534,10 +534,13 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
     obs = FaultObserver(endpoint)
     try:
         fake.payload = lambda: fake.feedback((20.0, 0.0))  # 2 N at the device (scale 0.1)
-        start_master_on_fake_slave(procs, endpoint, tmp_path, obs)
+        # This test is about the feedback path. On a slow box the master's loop misses 1.5 ms
+        # twice in a row several times a second (56 faults in 5 s seen here), and each such loop
+        # fault restarts the ramp, so full force never came; the loop fault has its own test
+        # (below) at the default factor.
+        start_master_on_fake_slave(procs, endpoint, tmp_path, obs, config="overrun_factor = 6.0\n")
         obs.wait_for(lambda: any(s.engaged for _, s in obs.status), 20, "engaged")
         t_engage = next(s.stamp for _, s in obs.status if s.engaged)
-        # 15 s, not the 1 s ramp: a natural loop fault on a busy box restarts the ramp
         obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 15, "full force")
         r20, r90 = ramp_times([s for _, s in obs.status], t_engage, 2.0)
         assert_ramped(r20, r90)

@@ -81,6 +81,19 @@ def test_two_consecutive_long_periods_raise_the_loop_fault_once() -> None:
     assert tr.loop_faults == 1
 
 
+def test_the_overrun_factor_sets_what_counts_as_a_long_period() -> None:
+    tr = StatusTracker(0.001, overrun_factor=3.0)
+    t = 0.0
+    tr.tick(t, (0.0, 0.0, 0.0))
+    for _ in range(3):  # 2.5 ms periods in a row: long at 1.5, not at 3
+        t += 0.0025
+        assert not tr.tick(t, (0.0, 0.0, 0.0))
+    t += 0.0035
+    assert not tr.tick(t, (0.0, 0.0, 0.0))
+    t += 0.0035
+    assert tr.tick(t, (0.0, 0.0, 0.0)) and tr.loop_faults == 1
+
+
 def test_window_reports_peak_min_and_largest_step() -> None:
     tr = StatusTracker(0.001)
     for k, f in enumerate((0.0, 0.05, 0.1, 0.08)):
