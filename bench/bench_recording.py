@@ -20,27 +20,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import orjson
-
 import common.lockstep as lockstep
-from common.messages import Cmd, Feedback, Scan, State
-from common.recording import EVENTS, MCAP_NAME, Recorder, from_json, read_mcap
+from common.recording import EVENTS, MCAP_NAME, TOPICS, Recorder, _dumps, from_json, read_mcap
 from common.scenario import load_scenario, shipped_scenarios
-
-TYPES: dict[str, type[Cmd] | type[Feedback] | type[State] | type[Scan]] = {
-    "/cmd": Cmd,
-    "/feedback": Feedback,
-    "/state": State,
-    "/scan": Scan,
-}
 
 
 def stdlib_json(payload: Any) -> bytes:
+    """What common.recording used before orjson (the baseline)."""
     return json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
-
-
-def fast_json(payload: Any) -> bytes:
-    return orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def per_call_us(fn: Callable[[Any], bytes], payloads: list[Any], repeat: int) -> float:
@@ -75,7 +62,7 @@ def replay(recorded: dict[str, list[tuple[int, dict[str, Any]]]], out: Path) -> 
                 if extra
                 else None
             )
-        calls.append((t, topic, from_json(TYPES[topic], payload), kwargs))
+        calls.append((t, topic, from_json(TOPICS[topic], payload), kwargs))
     t0 = time.perf_counter()
     with Recorder(out, {"scenario": "bench"}) as rec:
         for t, topic, msg, kwargs in calls:
@@ -107,7 +94,7 @@ def main() -> None:
         if not payloads:
             continue
         slow = per_call_us(stdlib_json, payloads, args.repeat)
-        fast = per_call_us(fast_json, payloads, args.repeat)
+        fast = per_call_us(_dumps, payloads, args.repeat)
         total["json"] += slow * len(payloads)
         total["orjson"] += fast * len(payloads)
         print(f"{topic:<10} {len(payloads):>8} {slow:>9.1f} {fast:>10.1f} {slow / fast:>8.1f}x")

@@ -24,15 +24,13 @@ each state, so the CSV's F_o/F_v are of that tick); ``full_rate`` records all of
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import gc
 import json
 import logging
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Final, NamedTuple
 
@@ -40,6 +38,7 @@ from common.delay_shim import DelayShim
 from common.errors import ConfigError
 from common.messages import Cmd, Feedback, Scan, State
 from common.passivity_log import PASSIVITY_COLUMNS, PassivityLog
+from common.rate import startup_objects_frozen
 from common.recording import SUMMARY_NAME, Recorder
 from common.rejects import RejectCounter
 from common.scenario import Goal, LinkParams, Scenario
@@ -237,22 +236,6 @@ def run_meta(sc: Scenario, seed: int, mode: str) -> dict[str, Any]:
 Progress = Callable[[float], None]
 
 
-@contextlib.contextmanager
-def gc_frozen() -> Iterator[None]:
-    """Keep what exists now (map, world, route, recorder) out of the cyclic GC while inside.
-
-    The loop allocates millions of short-lived tuples and floats; without this, every older-
-    generation collection walks the whole world too (measured: 5 % of a run's CPU in
-    ``gc_collect_main``). The daemons do the same in :func:`common.rate.prepare_loop`.
-    """
-    gc.collect()
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
-
-
 def run_lockstep(
     sc: Scenario,
     out_dir: str | Path,
@@ -309,7 +292,7 @@ def run_lockstep(
     rest_ticks = 0
     pbar = _progress(sc, progress)
     wall0 = time.perf_counter()
-    with Recorder(out, run_meta(sc, seed, "lockstep")) as rec, gc_frozen():
+    with Recorder(out, run_meta(sc, seed, "lockstep")) as rec, startup_objects_frozen():
         rec.event(0.0, "start", f"{sc.name} seed {seed}, lockstep; {why}")
         k = 0
         for k in range(n_ticks):

@@ -112,14 +112,9 @@ def built_modules(package: str) -> list[str]:
 
 def stale(package: str) -> list[str]:
     """Modules of ``package`` whose extension was not built from their current source."""
-    built = None
-    out = []
-    for module in built_modules(package):
-        if built is None:
-            built = _manifest()
-        if not source(module).exists() or built.get(module) != source_hash(module):
-            out.append(module)
-    return out
+    modules = built_modules(package)
+    built = _manifest() if modules else {}
+    return [m for m in modules if not source(m).exists() or built.get(m) != source_hash(m)]
 
 
 def check(package: str) -> None:

@@ -21,11 +21,13 @@ On a loaded box the sleep's wake-up latency, not the loop, dominates the period 
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import gc
 import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from common.errors import ConfigError
 
@@ -189,13 +191,29 @@ def prepare_loop(*, realtime: bool = False) -> list[str]:
 
     - GIL switch interval 0.5 ms (default 5 ms), so Zenoh's callback threads get in between
       ticks instead of waiting behind a busy loop;
-    - the objects built at start-up are moved out of the cyclic GC's reach (``gc.freeze``),
-      so collections stay short while the loop runs;
+    - :func:`freeze_startup_objects`, so collections stay short while the loop runs;
     - :func:`prepare_thread` (timer slack; SCHED_FIFO with ``realtime``).
     """
-    import gc
-
     sys.setswitchinterval(0.0005)
+    freeze_startup_objects()
+    return ["GIL switch interval 0.5 ms", "gc frozen", *prepare_thread(realtime=realtime)]
+
+
+def freeze_startup_objects() -> None:
+    """Collect once, then move every object alive now (map, world, sessions, ...) out of the
+    cyclic GC's reach (``gc.freeze``): a loop that allocates many short-lived tuples and floats
+    would otherwise walk them all at every older-generation collection (measured in a lockstep
+    run: 5 % of the CPU in ``gc_collect_main``)."""
     gc.collect()
     gc.freeze()
-    return ["GIL switch interval 0.5 ms", "gc frozen", *prepare_thread(realtime=realtime)]
+
+
+@contextlib.contextmanager
+def startup_objects_frozen() -> Iterator[None]:
+    """:func:`freeze_startup_objects` for the duration of a ``with`` block (the lockstep run;
+    a daemon's loop lasts as long as its process and never unfreezes)."""
+    freeze_startup_objects()
+    try:
+        yield
+    finally:
+        gc.unfreeze()

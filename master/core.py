@@ -29,6 +29,7 @@ from master.mapping import MappedCommand, MappingParams, map_sample
 from master.operator import HandParams
 from master.phase_lock import PhaseLockParams
 from master.sim_omni import OmniParams
+from master.status import OVERRUN_FACTOR
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -44,7 +45,7 @@ class MasterParams:
     )  # fmt: skip
     link_timeout: float = param(0.25, 0.01, 10.0, doc="link down without feedback this long [s]")
     overrun_factor: float = param(
-        1.5, 1.1, 10.0,
+        OVERRUN_FACTOR, 1.1, 10.0,
         doc="two consecutive tick periods over this many nominal periods are a loop fault: "
         "the device force is zeroed and ramps in again",
     )  # fmt: skip

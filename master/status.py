@@ -137,7 +137,7 @@ OVERRUN_FACTOR: Final = 1.5
 """A tick period longer than this many nominal periods counts toward a loop fault (the default
 of ``MasterParams.overrun_factor``)."""
 LOOP_OVERRUN: Final = "loop_overrun"
-"""``MasterStatus.fault`` after two consecutive periods over ``OVERRUN_FACTOR`` × nominal."""
+"""``MasterStatus.fault`` after two consecutive periods over ``overrun_factor`` × nominal."""
 
 
 class StatusTracker:

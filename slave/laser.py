@@ -84,7 +84,8 @@ class PymunkCaster:
 
     Calls chipmunk's ``cpSpaceSegmentQueryFirst`` through pymunk's cffi binding with one
     preallocated result struct, which is what ``Space.segment_query_first`` does less the
-    per-call allocation and the result objects it builds (2.5 → 0.6 µs a ray; the sweep casts
+    per-call allocation and the result objects it builds (an office scan of 181 rays 1.25 →
+    0.48 ms in ``python -m bench.bench_laser``, docs/performance.md; the sweep casts
     ~2 000 rays a second). pymunk's binding is internal, so pyproject.toml bounds pymunk to
     the major version this was written for, and ``tests/unit/test_laser.py`` checks these
     ranges against the public query and against the numpy caster.

@@ -541,7 +541,7 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
         start_master_on_fake_slave(procs, endpoint, tmp_path, obs, config="overrun_factor = 6.0\n")
         obs.wait_for(lambda: any(s.engaged for _, s in obs.status), 20, "engaged")
         t_engage = next(s.stamp for _, s in obs.status if s.engaged)
-        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 15, "full force")
+        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 5, "full force")
         r20, r90 = ramp_times([s for _, s in obs.status], t_engage, 2.0)
         assert_ramped(r20, r90)
         # the largest valid force (1e6 N world) is clamped to 3.3 N
@@ -558,7 +558,7 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
         # good feedback again: the force ramps in from zero
         t_good = time.monotonic()
         fake.payload = lambda: fake.feedback((20.0, 0.0))
-        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 15, "force back")
+        obs.wait_for(lambda: norm(obs.status[-1][1].force) >= 1.99, 5, "force back")
         r20, r90 = ramp_times(obs.status_since(t_good), t_good, 2.0)
         assert_ramped(r20, r90)
         # stale (silence): faded to zero after stale_after + stale_ramp

@@ -152,7 +152,7 @@ def test_perception_params_are_validated():
         PerceptionParams(sectors=361)
     # a wrong type from a config file is named (built directly, the compiled class raises
     # TypeError before __post_init__ runs: mypy rejects such a call anyway)
-    with pytest.raises(ConfigError, match=r"perception\.sectors.*2\.5"):
+    with pytest.raises(ConfigError, match=r"perception\.sectors = 2\.5 must be an integer"):
         from_mapping(PerceptionParams, {"sectors": 2.5}, "perception.")
 
 
