@@ -148,9 +148,9 @@ class SlaveNode:
             token = session.liveliness().declare_token(self.keys.alive_slave)
             link = self.link
             fb = session.declare_publisher(self.keys.feedback, express=True)
-            # express: a batched state could still sit in zenoh's transmit batch when the
-            # session closes after the last one ("stopped", "shutdown"), and be lost (seen once
-            # in CI); at 50 Hz express costs ~2 ms more CPU a second (bench.bench_put)
+            # express, so that the last state (sent express by _shutdown) cannot be overtaken
+            # by an earlier one still in a transmit batch; ~2 ms more CPU a second at 50 Hz
+            # (bench.bench_put: 59.6 against 19.1 us a put)
             st = session.declare_publisher(self.keys.state, express=True)
             sc = session.declare_publisher(self.keys.scan)
             cmds = session.declare_subscriber(self.keys.cmd, zenoh.handlers.RingChannel(CMD_RING))
@@ -172,7 +172,7 @@ class SlaveNode:
             try:
                 self._loop(stop, cmds, link, fb, st, sc)
             finally:
-                self._shutdown(fb, st)
+                self._shutdown(session)
                 queryable.undeclare()
                 for sub in subs:
                     sub.undeclare()
@@ -269,13 +269,22 @@ class SlaveNode:
             self.rejects.snapshot() or "none",
         )
 
-    def _shutdown(self, fb: zenoh.Publisher, st: zenoh.Publisher) -> None:
-        """Command zero: brake the robot for the last ticks and tell the master force 0."""
+    def _shutdown(self, session: zenoh.Session) -> None:
+        """Command zero: brake the robot for the last ticks and tell the master force 0.
+
+        The two last messages go out with congestion control BLOCK: the loop's publishers DROP
+        a message when zenoh's transmit queue is full (a loop must not block), and a CI run of
+        the 20-shutdown test once lost the final state. Blocking here costs nothing, the loop
+        has ended. Express, like the ``feedback`` and ``state`` publishers, keeps their order.
+        """
         now = time.monotonic()
         tick = self.robot.step(Command(False, 0.3))
-        fb.put(codec.encode(feedback_msg(self._next("feedback"), now, tick, None)))  # force 0
+        fb = codec.encode(feedback_msg(self._next("feedback"), now, tick, None))  # force 0
         self.mode = Mode("stopped", "shutdown")
-        st.put(codec.encode(self._state_msg(now, tick, "")))
+        st = codec.encode(self._state_msg(now, tick, ""))
+        block = zenoh.CongestionControl.BLOCK
+        for key, payload in ((self.keys.feedback, fb), (self.keys.state, st)):
+            session.put(key, payload, congestion_control=block, express=True)
 
 
 def install_signal_handlers(stop: threading.Event) -> None:

@@ -165,7 +165,8 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
         # ... until a fresh edge
         m.send_for(0.1, False)
         m.send_for(10, True, FORWARD, until=lambda: obs.last_state().speed[0] > 0.1)
-        assert obs.last_state().speed[0] > 0.1
+        s = obs.last_state()
+        assert s.speed[0] > 0.1, (s.mode, s.stop_reason, s.rejects)
     finally:
         m.close()
 
