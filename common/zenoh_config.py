@@ -41,6 +41,11 @@ TUNING: Final[dict[str, Any]] = {
     # A 100 MB put on cmd would otherwise be reassembled (default limit 1 GiB) and handed to
     # the callback; above this the transport drops the message and keeps the session.
     "transport/link/rx/max_message_size": MAX_MESSAGE_SIZE,
+    # No shared-memory transport: with it (zenoh's default) a peer on the same host that puts
+    # a payload over 3 KiB makes the receiver map that peer's 16 MiB SHM pool, so any local
+    # process could grow a daemon's memory by 16 MiB per pool. teleop messages are small (the
+    # largest, scan, is a few KiB): copying them over loopback costs nothing measurable.
+    "transport/shared_memory/enabled": False,
 }
 """Our settings, key → value (json), applied where the file keeps zenoh's default."""
 

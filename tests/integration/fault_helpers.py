@@ -49,6 +49,23 @@ def rss_kib(pid: int, field: str = "VmRSS") -> int:
     raise AssertionError(f"no {field} in /proc/{pid}/status")
 
 
+def stranger_config(endpoint: str) -> zenoh.Config:
+    """A peer with zenoh's own defaults (shared memory on, 1 GiB messages) that connects to
+    ``endpoint``: what any local process could open, not one of our daemons' configs."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("listen/endpoints", "[]")
+    cfg.insert_json5("connect/endpoints", f'["{endpoint}"]')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    return cfg
+
+
+def shm_mappings(pid: int) -> list[str]:
+    """The zenoh shared-memory segments (``/dev/shm/*.zenoh``) mapped by process ``pid``."""
+    lines = Path(f"/proc/{pid}/maps").read_text().splitlines()
+    return sorted({line.split()[-1] for line in lines if line.endswith(".zenoh")})
+
+
 def master_zenoh_config(path: Path, slave_ep: str) -> tuple[Path, str]:
     """A master json5 config connecting to ``slave_ep`` and listening on a free port of its
     own, so the observer can hear the master's ``cmd`` and status (peers do not forward)."""

@@ -24,7 +24,6 @@ import zenoh
 from common import codec
 from common.keys import Keys
 from common.messages import Cmd, State
-from common.zenoh_config import make_config
 from master.force_render import ForceRenderParams
 from master.status import MasterStatus
 from tests.integration.conftest import Proc, free_port
@@ -38,6 +37,8 @@ from tests.integration.fault_helpers import (
     master_zenoh_config,
     rss_kib,
     script,
+    shm_mappings,
+    stranger_config,
 )
 
 pytestmark = pytest.mark.integration
@@ -437,7 +438,9 @@ def test_2_mb_and_100_mb_cmd_payloads_are_dropped_without_a_memory_spike(
     base = overrun_rate(obs, 2.0)
     rss0, hwm0 = rss_kib(slave.p.pid), rss_kib(slave.p.pid, "VmHWM")
     s0 = obs.last_state()
-    attacker = zenoh.open(make_config("peer", listen=[], connect=[endpoint]))
+    # a stranger with zenoh's defaults: shared memory on, so a put over 3 KiB would make the
+    # slave map its 16 MiB pool if the slave accepted shared memory (it does not: TUNING)
+    attacker = zenoh.open(stranger_config(endpoint))
     pub = attacker.declare_publisher(Keys().cmd, congestion_control=zenoh.CongestionControl.BLOCK)
     t_attack = time.monotonic()
     for size in (2_000_000, 100_000_000):
@@ -449,6 +452,7 @@ def test_2_mb_and_100_mb_cmd_payloads_are_dropped_without_a_memory_spike(
     t_done = time.monotonic()
     s1 = obs.last_state()
     rss1, hwm1 = rss_kib(slave.p.pid), rss_kib(slave.p.pid, "VmHWM")
+    shm = shm_mappings(slave.p.pid)
     pub.undeclare()
     attacker.close()
     attack = (s1.overruns - s0.overruns) / ((s1.stamp - s0.stamp) * 1000.0)
@@ -458,6 +462,7 @@ def test_2_mb_and_100_mb_cmd_payloads_are_dropped_without_a_memory_spike(
         f"{100 * attack:.1f} % during; took {t_done - t_attack:.2f} s"
     )
     assert s1.rejects.get("too_large", 0) == 1  # the big two never reached decoding
+    assert not shm, f"the slave mapped a stranger's shared memory: {shm}"
     assert hwm1 - hwm0 < 20 * 1024  # no spike: far below the 2 MB + 100 MB sent
     # zenoh reads the 100 MB off the socket before it drops it: on the 2-core CI box that
     # took the loop's CPU for 0.76 s (30 % late ticks against 10.6 % before); the loop is

@@ -181,3 +181,15 @@ def test_the_transport_drops_messages_over_the_size_limit() -> None:
     cfg = make_config("peer", listen=[], connect=[])
     assert json.loads(cfg.get_json("transport/link/rx/max_message_size")) == MAX_MESSAGE_SIZE
     assert MAX_MESSAGE_SIZE >= 4 * 65536  # the largest message (scan) passes with room
+
+
+def test_the_daemons_refuse_shared_memory() -> None:
+    """A local peer's payload over 3 KiB would otherwise make a daemon map its 16 MiB pool."""
+    import json
+
+    from common.zenoh_config import make_config
+
+    default = json.loads(zenoh.Config().get_json("transport/shared_memory/enabled"))
+    cfg = make_config("peer", listen=[], connect=[])
+    assert json.loads(cfg.get_json("transport/shared_memory/enabled")) is False
+    assert default is True  # else this tuning key has become redundant: drop it
