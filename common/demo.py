@@ -45,6 +45,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ui-port", type=int, default=8080, help="web page port (8080)")
 
 
+def _stop(*procs: subprocess.Popen[bytes] | None) -> None:
+    """SIGTERM each running process (by its PID), wait up to 5 s, then SIGKILL it.
+
+    A second Ctrl-C or SIGTERM meanwhile is ignored: it must not orphan a daemon.
+    """
+    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in stops}
+    try:
+        _terminate(procs)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _terminate(procs: tuple[subprocess.Popen[bytes] | None, ...]) -> None:
+    for proc in procs:
+        if proc is not None and proc.poll() is None:
+            os.kill(proc.pid, signal.SIGTERM)
+    for proc in procs:
+        if proc is not None:
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=5)
+
+
 def master_command(args: argparse.Namespace, endpoint: str) -> list[str]:
     """The ``teleop master`` arguments of the demo's master."""
     if args.device == "sim":
@@ -54,7 +81,30 @@ def master_command(args: argparse.Namespace, endpoint: str) -> list[str]:
     return ["master", *device, "--connect", endpoint, "--log-level", "warning"]
 
 
+class _Stop(KeyboardInterrupt):
+    """SIGINT (Ctrl-C), SIGTERM or SIGHUP: stop both daemons, print the summary."""
+
+
+def _raise_stop(signum: int, _frame: object) -> None:
+    raise _Stop(signal.Signals(signum).name)
+
+
 def run(args: argparse.Namespace) -> int:
+    """Run the demo until its script ends or a stop signal comes; never orphan the daemons.
+
+    SIGINT is handled even where it was inherited ignored (a ``&`` job of a script), as the
+    daemons do: ``kill -INT`` stops the demo like Ctrl-C.
+    """
+    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    previous = {sig: signal.signal(sig, _raise_stop) for sig in stops}
+    try:
+        return _run(args)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(args: argparse.Namespace) -> int:
     endpoint = f"tcp/127.0.0.1:{args.port}"
     base = [sys.executable, "-m", "common.cli"]
     slave = subprocess.Popen(
@@ -73,48 +123,44 @@ def run(args: argparse.Namespace) -> int:
 
     master: subprocess.Popen[bytes] | None = None
     interrupted = False
-    with zenoh.open(make_config("peer", listen=[], connect=[endpoint])) as session:
-        sub = session.declare_subscriber(Keys().state, on_state)
-        try:
-            deadline = time.monotonic() + 20.0
-            while not states and time.monotonic() < deadline and slave.poll() is None:
-                time.sleep(0.05)
-            if not states:
-                print("demo: the slave did not come up; see its log above", file=sys.stderr)
-                return 1
-            master_args = master_command(args, endpoint)
-            master = subprocess.Popen([*base, *master_args])
-            print(f"demo: master pid {master.pid}: teleop {' '.join(master_args)}")
-            if args.device == "viser":
-                print(
-                    f"demo: open http://127.0.0.1:{args.ui_port} in a browser (if the port is "
-                    "busy the master's log names the next one), tick Deadman, drag the stylus"
-                )
-            print("demo: press Ctrl-C to stop both")
-            print("   t [s]   x [m]   y [m]  heading  v [m/s]  |F| [N]  mode")
-            t0 = time.monotonic()
-            while master.poll() is None and not done.is_set():
-                time.sleep(1.0)
-                if states:
-                    s = states[-1]
+    try:
+        with zenoh.open(make_config("peer", listen=[], connect=[endpoint])) as session:
+            sub = session.declare_subscriber(Keys().state, on_state)
+            try:
+                deadline = time.monotonic() + 20.0
+                while not states and time.monotonic() < deadline and slave.poll() is None:
+                    time.sleep(0.05)
+                if not states:
+                    print("demo: the slave did not come up; see its log above", file=sys.stderr)
+                    return 1
+                master_args = master_command(args, endpoint)
+                master = subprocess.Popen([*base, *master_args])
+                print(f"demo: master pid {master.pid}: teleop {' '.join(master_args)}")
+                if args.device == "viser":
                     print(
-                        f"  {time.monotonic() - t0:6.1f} {s.pose[0]:7.2f} {s.pose[1]:7.2f} "
-                        f"{math.degrees(s.pose[2]):7.1f} {s.speed[0]:8.2f} "
-                        f"{math.hypot(*s.force):8.2f}  {s.mode}"
+                        f"demo: open http://127.0.0.1:{args.ui_port} in a browser (if the port "
+                        "is busy the master's log names the next one), tick Deadman, drag the "
+                        "stylus"
                     )
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            sub.undeclare()
-            for proc in (master, slave):
-                if proc is not None and proc.poll() is None:
-                    os.kill(proc.pid, signal.SIGTERM)
-            for proc in (master, slave):
-                if proc is not None:
-                    try:
-                        proc.wait(timeout=5)
-                    except subprocess.TimeoutExpired:
-                        os.kill(proc.pid, signal.SIGKILL)
+                print("demo: press Ctrl-C to stop both")
+                print("   t [s]   x [m]   y [m]  heading  v [m/s]  |F| [N]  mode")
+                t0 = time.monotonic()
+                while master.poll() is None and not done.is_set():
+                    time.sleep(1.0)
+                    if states:
+                        s = states[-1]
+                        print(
+                            f"  {time.monotonic() - t0:6.1f} {s.pose[0]:7.2f} {s.pose[1]:7.2f} "
+                            f"{math.degrees(s.pose[2]):7.1f} {s.speed[0]:8.2f} "
+                            f"{math.hypot(*s.force):8.2f}  {s.mode}"
+                        )
+            finally:
+                sub.undeclare()
+    except KeyboardInterrupt as exc:
+        interrupted = True
+        print(f"demo: {exc.args[0] if exc.args else 'SIGINT'}: stopping both")
+    finally:
+        _stop(master, slave)
     if states:
         path, last = driven[0], states[-1]
         print(
