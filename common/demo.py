@@ -25,6 +25,7 @@ import zenoh
 from common import codec
 from common.keys import Keys
 from common.messages import State
+from common.signals import STOP_SIGNALS
 from common.zenoh_config import make_config
 
 DEMO_POSE = "5.5,1.5,90"  # office.map: the open room between x = 3.2 and 7.9 m, facing +Y
@@ -50,8 +51,7 @@ def _stop(*procs: subprocess.Popen[bytes] | None) -> None:
 
     A second Ctrl-C or SIGTERM meanwhile is ignored: it must not orphan a daemon.
     """
-    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in stops}
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in STOP_SIGNALS}
     try:
         _terminate(procs)
     finally:
@@ -95,8 +95,7 @@ def run(args: argparse.Namespace) -> int:
     SIGINT is handled even where it was inherited ignored (a ``&`` job of a script), as the
     daemons do: ``kill -INT`` stops the demo like Ctrl-C.
     """
-    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-    previous = {sig: signal.signal(sig, _raise_stop) for sig in stops}
+    previous = {sig: signal.signal(sig, _raise_stop) for sig in STOP_SIGNALS}
     try:
         return _run(args)
     finally:

@@ -336,13 +336,13 @@ def run_master_role(sc: Scenario, seed: int, connect: str) -> int:
     Its script clock starts once the link is up (so the deadman press is seen by the master);
     it exits when the operator is done or the scenario's duration has passed.
     """
+    from common.signals import install_stop_handlers
     from master.core import MasterParams
     from master.device import DeviceSample
     from master.goal_operator import GoalHand
     from master.node import MasterNode
     from master.operator import step_with_hand
     from master.sim_omni import SimulatedOmni
-    from slave.node import install_signal_handlers
 
     mp: MasterParams = sc.master
     if sc.goals:
@@ -375,5 +375,5 @@ def run_master_role(sc: Scenario, seed: int, connect: str) -> int:
     zcfg = make_config("peer", listen=[], connect=connect.split(","))
     node = MasterNode(mp, omni, step, zcfg, shim=sc.link.shim(seeds(seed)["to_slave"]), done=done)
     stop = threading.Event()
-    install_signal_handlers(stop)
+    install_stop_handlers(stop, log)
     return node.run(stop)

@@ -13,16 +13,15 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from types import FrameType
 from typing import Final
 
 import zenoh
 
 from common.errors import ConfigError, TeleopError
+from common.signals import install_stop_handlers
 from common.zenoh_config import make_config, zenoh_reason
 
 log = logging.getLogger("router")
@@ -149,10 +148,5 @@ def run(args: argparse.Namespace) -> int:
     cfg = router_config(args.listen, args.config)
     stop = threading.Event()
 
-    def handler(signum: int, frame: FrameType | None) -> None:
-        log.info("signal %d: stopping", signum)
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    install_stop_handlers(stop, log)
     return serve(cfg, stop)

@@ -105,10 +105,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from common.signals import install_stop_handlers
     from master.core import MasterParams
     from master.operator import ScriptedHand, load_script, shipped_script, step_with_hand
     from master.sim_omni import SimulatedOmni
-    from slave.node import install_signal_handlers
 
     params = load(args.config, MasterParams) if args.config else MasterParams()
     if args.no_passivity:
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
 
     log.info("operator script %s (%.1f s)", path.name, hand.duration)
     stop = threading.Event()
-    install_signal_handlers(stop)
+    install_stop_handlers(stop, log)
     return make_node(args, params, omni, step, done).run(stop)
 
 
@@ -163,11 +163,12 @@ def make_node(
 
 def run_viser(args: argparse.Namespace, params: MasterParams) -> int:
     """``--device viser``: the operator UI and the browser stylus, until Ctrl-C / SIGTERM."""
+    from common.signals import install_stop_handlers
     from master.ui import OperatorUI
     from master.ui_link import UiLink
     from master.viser_stylus import ViserStylus
     from slave.mapfile import load_map
-    from slave.node import install_signal_handlers, world_path
+    from slave.node import world_path
 
     if not 0.05 <= args.heartbeat_s <= 10.0:
         raise ConfigError(f"--heartbeat-s {args.heartbeat_s} must be in [0.05, 10] s")
@@ -175,7 +176,7 @@ def run_viser(args: argparse.Namespace, params: MasterParams) -> int:
         raise ConfigError(f"--ui-rate {args.ui_rate} must be in [1, 60] Hz")
     data = load_map(world_path(args.world))
     stop = threading.Event()
-    install_signal_handlers(stop)
+    install_stop_handlers(stop, log)
     with OperatorUI(
         data,
         mapping=params.mapping,

@@ -88,7 +88,8 @@ def build(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def run(args: argparse.Namespace) -> int:
-    from slave.node import SlaveConfig, SlaveNode, install_signal_handlers
+    from common.signals import install_stop_handlers
+    from slave.node import SlaveConfig, SlaveNode
 
     if args.print_config:
         from common.config import to_toml
@@ -98,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg, world, pose, zcfg = build(args)
     stop = threading.Event()
-    install_signal_handlers(stop)
+    install_stop_handlers(stop, log)
     node = SlaveNode(
         cfg,
         world,

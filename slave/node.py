@@ -15,11 +15,9 @@ import collections
 import dataclasses
 import logging
 import math
-import signal
 import threading
 import time
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import zenoh
@@ -285,17 +283,6 @@ class SlaveNode:
         block = zenoh.CongestionControl.BLOCK
         for key, payload in ((self.keys.feedback, fb), (self.keys.state, st)):
             session.put(key, payload, congestion_control=block, express=True)
-
-
-def install_signal_handlers(stop: threading.Event) -> None:
-    """SIGINT/SIGTERM set ``stop``: the loop ends, the robot is commanded to zero, exit 0."""
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        log.info("signal %d: stopping", signum)
-        stop.set()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
 
 
 def world_path(name: str) -> Path:

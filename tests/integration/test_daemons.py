@@ -226,8 +226,9 @@ def test_delay_shim_50ms_each_way_shows_in_the_measured_rtt(
     assert n > 1000
 
 
-def test_sigterm_to_both_exits_0_within_2_s(
-    procs, endpoint: str, observer: Observer, tmp_path: Path
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
+def test_a_stop_signal_to_both_exits_0_within_2_s(
+    procs, endpoint: str, observer: Observer, tmp_path: Path, sig: signal.Signals
 ) -> None:
     slave = start_slave(procs, endpoint, OPEN_ROOM)
     observer.wait_for(lambda: bool(observer.states), 20, "slave state")
@@ -236,7 +237,7 @@ def test_sigterm_to_both_exits_0_within_2_s(
     observer.wait_for(lambda: observer.last_state().speed[0] > 0.1, 20, "driving")
     for proc in (master, slave):
         t0 = time.monotonic()
-        proc.signal(signal.SIGTERM)
+        proc.signal(sig)
         assert proc.wait(timeout=5) == 0, proc.output()[-2000:]
         assert time.monotonic() - t0 <= 2.0
     assert "stopped cleanly" in slave.output()
