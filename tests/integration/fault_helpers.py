@@ -145,6 +145,9 @@ class FakeMaster:
         )
         self.seq = 0
         self.last_put = 0.0
+        self.max_gap = 0.0
+        """Longest time between two puts of the last :meth:`send_for` [s] (a sender stalled
+        past the slave's 100 ms watchdog explains a stop the test did not ask for)."""
         self._stream: threading.Thread | None = None
         self._stop = threading.Event()
 
@@ -177,9 +180,13 @@ class FakeMaster:
         k = 0
         t0 = time.monotonic()
         cmd = self.make(enable, vel)
+        self.max_gap, previous = 0.0, None
         while True:
             cmd = self.make(enable, vel)
             self.put(cmd)
+            if previous is not None:
+                self.max_gap = max(self.max_gap, self.last_put - previous)
+            previous = self.last_put
             if time.monotonic() >= t_end or (until is not None and until()):
                 return cmd
             k += 1
