@@ -15,6 +15,7 @@ import zenoh
 
 from common import SCHEMA_VERSION
 from common.keys import Keys
+from slave.node import SlaveConfig
 from tests.integration.conftest import Observer
 
 pytestmark = pytest.mark.integration
@@ -22,6 +23,10 @@ pytestmark = pytest.mark.integration
 DECEL = 0.6  # m/s², p3dx
 FACING_WALL = "5.5,7.5,90"  # office.map: facing +Y, the hallway wall at y ≈ 9.8 m
 OPEN_ROOM = "5.5,1.5,90"  # office.map: 8 m of open room ahead (+Y)
+DT = SlaveConfig().sim.dt
+"""The slave's plant step [s], one per loop tick."""
+STATE_TICKS = round(1.0 / (SlaveConfig().state_rate * DT))
+"""Loop ticks between two of the slave's states (20: 50 Hz at 1 kHz)."""
 
 
 def script(tmp_path: Path, name: str, segments: list[tuple[float, float, float, bool]]) -> Path:
@@ -90,10 +95,20 @@ def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
         5,
         "robot stopped",
     )
-    stopped = next(t for t, s in observer.states if t > killed and s.speed[0] < 1e-3)
+    with observer.cond:
+        after = [s for _, s in observer.states if s.stamp > killed]
+    decided = next(s for s in after if s.mode != "driving")
+    stopped = next(s for s in after if s.speed[0] < 1e-3)
+    v = max([v] + [s.speed[0] for s in after])  # it may still speed up until the decision
+    # The decision comes by the slave's clock; the braking runs in plant time, one 1 ms step
+    # per loop tick: a loop that misses whole periods (the slow CI box ran the slave at
+    # ~800 Hz) brakes the simulated robot slower in wall-clock time. States come every 20
+    # ticks, so their seq counts plant time exactly.
+    braking = (stopped.seq - decided.seq) * STATE_TICKS * DT
+    took = decided.stamp - killed + braking
     # 100 ms watchdog (or the token DELETE, sooner) + braking at the decel limit, +10 %,
     # plus the 20 ms state period with which we see it
-    assert stopped - killed <= 1.1 * (0.1 + v / DECEL) + 0.02
+    assert took <= 1.1 * (0.1 + v / DECEL) + 0.02, (took, stopped.stamp - killed, v)
     assert observer.last_state().contacts == 0
     held = script(tmp_path, "held", [(4.0, 0.0, 0.8, True)])  # deadman held from the start
     start_master(procs, endpoint, held)
