@@ -203,7 +203,7 @@ class MasterNode:
             try:
                 self._loop(stop, self.link, cmd_pub, status_pub)
             finally:
-                self._shutdown(cmd_pub, status_pub)
+                self._shutdown(session)
                 for sub in subs:
                     sub.undeclare()
                 token.undeclare()
@@ -365,17 +365,25 @@ class MasterNode:
             rejects=self.rejects.snapshot(),
         )
 
-    def _shutdown(self, cmd_pub: zenoh.Publisher, status_pub: zenoh.Publisher) -> None:
-        """Send enable false (straight, not through the shim) and zero the device force."""
+    def _shutdown(self, session: zenoh.Session) -> None:
+        """Send enable false (straight, not through the shim) and zero the device force.
+
+        As the slave's last messages: congestion control BLOCK, since the loop's publishers
+        DROP a message when zenoh's transmit queue is full and a fresh-clone run of the
+        20-shutdown test once lost the master's final command that way; ``express`` as each
+        key's loop publisher, so the last message keeps its place behind the earlier ones.
+        """
         self.seq += 1
         stop = MappedCommand(False, self.params.mapping.L_min, (0.0, 0.0), (0.0, 0.0))
         stop_cmd = cmd_msg(
             self.seq, time.monotonic(), self.session_id, stop, self.core.channel.energy_in
         )
-        cmd_pub.put(codec.encode(stop_cmd))
+        block = zenoh.CongestionControl.BLOCK
+        session.put(self.keys.cmd, codec.encode(stop_cmd), congestion_control=block, express=True)
         self.core.device.render((0.0, 0.0, 0.0))
         last = self._status(time.monotonic(), False, False)
-        status_pub.put(encode_status(dataclasses.replace(last, force=(0.0, 0.0, 0.0))))
+        final = encode_status(dataclasses.replace(last, force=(0.0, 0.0, 0.0)))
+        session.put(status_key(self.keys), final, congestion_control=block, express=False)
         if self.rtt_all:
             arr = np.asarray(self.rtt_all)
             log.info(

@@ -741,8 +741,10 @@ def assert_restart_outcome(
     assert statuses and not any(s.engaged for s in statuses)
     assert cmds and not any(c.enable for c in cmds)
     assert all(s.speed[0] < 1e-3 for s in obs.states_since(t_up))
-    # the new edge (script: released at 16 s, pressed at 16.5 s) drives again
-    obs.wait_for(lambda: obs.last_state().speed[0] > 0.1, 20, "driving after the new edge")
+    # the new edge (script: released at 16 s, pressed at 16.5 s) drives again. The script
+    # runs in the master's loop ticks: a CI box ran that loop at 610-790 Hz, which put the
+    # press ~24 s of wall time after the master's start, past a 20 s wait begun at t_up
+    obs.wait_for(lambda: obs.last_state().speed[0] > 0.1, 45, "driving after the new edge")
     assert any(s.engaged for s in obs.status_since(t_up))
     # delivery end to end: the echoed cmd seq moves past what was echoed before the restart,
     # with round trips measured from the echoed stamps
