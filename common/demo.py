@@ -12,13 +12,15 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import math
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
+from collections.abc import Iterator
+from typing import Any
 
 import zenoh
 
@@ -46,17 +48,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ui-port", type=int, default=8080, help="web page port (8080)")
 
 
+@contextlib.contextmanager
+def _stop_signals_handled_by(handler: Any) -> Iterator[None]:
+    """Every stop signal goes to ``handler`` inside the block; the old handlers after it."""
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
 def _stop(*procs: subprocess.Popen[bytes] | None) -> None:
     """SIGTERM each running process (by its PID), wait up to 5 s, then SIGKILL it.
 
     A second Ctrl-C or SIGTERM meanwhile is ignored: it must not orphan a daemon.
     """
-    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in STOP_SIGNALS}
-    try:
+    with _stop_signals_handled_by(signal.SIG_IGN):
         _terminate(procs)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def _terminate(procs: tuple[subprocess.Popen[bytes] | None, ...]) -> None:
@@ -95,12 +104,8 @@ def run(args: argparse.Namespace) -> int:
     SIGINT is handled even where it was inherited ignored (a ``&`` job of a script), as the
     daemons do: ``kill -INT`` stops the demo like Ctrl-C.
     """
-    previous = {sig: signal.signal(sig, _raise_stop) for sig in STOP_SIGNALS}
-    try:
+    with _stop_signals_handled_by(_raise_stop):
         return _run(args)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -112,7 +117,6 @@ def _run(args: argparse.Namespace) -> int:
     print(f"demo: slave  pid {slave.pid}: teleop slave --world {args.world} --listen {endpoint}")
     states: collections.deque[State] = collections.deque(maxlen=2)
     driven = [0.0]  # path length [m], summed as states arrive (the browser demo runs for hours)
-    done = threading.Event()
 
     def on_state(sample: zenoh.Sample) -> None:
         st = codec.decode_state(sample.payload.to_bytes())
@@ -144,7 +148,7 @@ def _run(args: argparse.Namespace) -> int:
                 print("demo: press Ctrl-C to stop both")
                 print("   t [s]   x [m]   y [m]  heading  v [m/s]  |F| [N]  mode")
                 t0 = time.monotonic()
-                while master.poll() is None and not done.is_set():
+                while master.poll() is None:
                     time.sleep(1.0)
                     if states:
                         s = states[-1]
