@@ -41,6 +41,8 @@ ZERO2: Vec2 = (0.0, 0.0)
 _WORKSPACE_COLOR = (40, 90, 200)
 _STYLUS_COLOR = (30, 60, 160)
 _FORCE_COLOR = (220, 40, 40)
+_NO_LIMIT = 1e9
+"""Gizmo translation limit [display m]: in effect none (see ``ViserStylus._on_controller``)."""
 _Z = 0.06
 """Height of the device drawing above the map plane [m], so it is drawn over the grid."""
 
@@ -334,14 +336,18 @@ class ViserStylus:
             old.handle.remove()
         if client is None:
             return
-        s = self.display_scale
-        hx, hy = s * self.params.half_extents[0], s * self.params.half_extents[1]
         handle = client.scene.add_transform_controls(
             "/device/gizmo",
             scale=self.gizmo_scale,
             active_axes=(True, True, False),
             disable_rotations=True,
-            translation_limits=((-hx, hx), (-hy, hy), (0.0, 0.0)),
+            # No x/y limits on the gizmo: drei's PivotControls (viser 1.1.1) checks them
+            # against the sum of all its drags so far, not against where the gizmo is, and
+            # the server moves it back to the centre after each drag. Two 30 mm drags
+            # forward used up the 60 mm half-stroke and the third did not move at all
+            # (found by the browser E-stop test). The stylus is kept inside the workspace
+            # here instead: ``drag`` clips the hand and ``end_stops`` the follower.
+            translation_limits=((-_NO_LIMIT, _NO_LIMIT), (-_NO_LIMIT, _NO_LIMIT), (0.0, 0.0)),
             depth_test=False,
         )
         client_id = int(client.client_id)
