@@ -73,7 +73,9 @@ class Proc:
 class Observer:
     """A Zenoh session of the test that records state and feedback of one robot."""
 
-    def __init__(self, endpoint: str, robot: str = "p3dx") -> None:
+    def __init__(self, endpoint: str, robot: str = "p3dx", *, feedback: bool = True) -> None:
+        """``feedback=False`` records ``state`` only: decoding the 1 kHz feedback (and
+        re-checking every waiting predicate on each) took a fifth of a CPU."""
         self.keys = Keys(robot)
         self.session = zenoh.open(make_config("peer", listen=[], connect=[endpoint]))
         self.states: list[tuple[float, State]] = []
@@ -83,10 +85,13 @@ class Observer:
             self.session.declare_subscriber(
                 self.keys.state, self.recorder(codec.decode_state, self.states)
             ),
-            self.session.declare_subscriber(
-                self.keys.feedback, self.recorder(codec.decode_feedback, self.feedback)
-            ),
         ]
+        if feedback:
+            self.subs.append(
+                self.session.declare_subscriber(
+                    self.keys.feedback, self.recorder(codec.decode_feedback, self.feedback)
+                )
+            )
 
     def recorder(
         self, decode: Callable[[bytes], T], into: list[tuple[float, T]], *, skip_bad: bool = False

@@ -16,6 +16,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -44,6 +45,15 @@ CHROMIUM_ARGS = [
     "--no-first-run",
 ]
 VIEWPORT = {"width": 960, "height": 600}
+LOOP_HZ = 250.0
+"""Loop rate of the tests' slave and master [Hz] (product default 1 kHz): measured on the
+2-core box, the two daemons took 45 % + 55 % of a CPU at 1 kHz and 26 % + 29 % at 250 Hz,
+and the difference is what two pages of software WebGL were missing."""
+BROWSER_NICE = 10
+"""Nice level of the browser: below the daemons, so their loops keep their rate."""
+UI_RATE = 10.0
+"""Page refresh rate of the tests' master [Hz] (product default 30): each scene update makes
+the page render a frame in software WebGL, and nothing here is about the refresh rate."""
 DEVICE_SCALE = 0.5
 """Device pixels per CSS pixel: software WebGL renders a quarter of the pixels, ≈2.5× less CPU."""
 SCREENSHOTS = Path(__file__).resolve().parents[2] / "artifacts" / "screenshots"
@@ -74,18 +84,19 @@ MIN_CPUS = 4
 def needs_cpus(config: pytest.Config) -> None:
     """Skip, with the reason printed, on a machine with fewer than :data:`MIN_CPUS` CPUs.
 
-    Measured on the 2-core CI box: Chromium's software WebGL beside the slave and the master
-    (whose 1 kHz loop shares its interpreter with the viser server) froze the page for up to
-    10 s and stalled the master's commands past the slave's watchdog, so the drive tests
-    failed 4 runs in 4 while the page test passed 6 in 6. ``TELEOP_BROWSER_TESTS=1`` runs
-    them anyway.
+    Measured on the 2-core box: at first Chromium's software WebGL beside the two 1 kHz
+    daemons froze pages for tens of seconds and stalled the master's commands past the
+    slave's watchdog. With the daemons light (:data:`LOOP_HZ`, :data:`UI_RATE`) and Chromium
+    niced (:func:`low_priority_chromium`) all six tests passed there in 247 s (2026-12-20),
+    after one run failing only on the stylus bug its E-stop test found. The gate stays until
+    they have a record of clean runs; ``TELEOP_BROWSER_TESTS=1`` runs them anyway.
     """
     cpus = os.cpu_count() or 1
     if cpus >= MIN_CPUS or os.environ.get("TELEOP_BROWSER_TESTS") == "1":
         return
     reason = (
-        f"{cpus} CPUs < {MIN_CPUS}: software WebGL starves the daemons' loops here "
-        "(set TELEOP_BROWSER_TESTS=1 to run anyway)"
+        f"{cpus} CPUs < {MIN_CPUS}: the drive tests have no record of clean runs on a box "
+        "this small yet (set TELEOP_BROWSER_TESTS=1 to run them, about 4 minutes)"
     )
     report(config, f"SKIP browser drive test: {reason}")
     pytest.skip(reason)
@@ -116,16 +127,35 @@ def report(config: pytest.Config, line: str) -> None:
         print(f"\n{line}")
 
 
+def low_priority_chromium(folder: Path) -> Path:
+    """A launcher running Debian chromium at nice :data:`BROWSER_NICE` without CAP_SYS_NICE.
+
+    The slave's and the master's 1 kHz loops must win the CPU over the page's software
+    WebGL, or the master's commands stall past the slave's watchdog. A plain ``nice`` is
+    not enough as root: Chromium raises its GPU process to nice -8 (seen in ``top``), so the
+    launcher also drops the capability to raise priority (``setpriv``, util-linux).
+    """
+    launcher = folder / "chromium"
+    setpriv = shutil.which("setpriv")
+    drop = f"{setpriv} --bounding-set -sys_nice --inh-caps -sys_nice " if setpriv else ""
+    launcher.write_text(
+        f'#!/bin/sh\nexec {drop}nice -n {BROWSER_NICE} {CHROMIUM} "$@"\n', encoding="utf-8"
+    )
+    launcher.chmod(0o755)
+    return launcher
+
+
 @pytest.fixture(scope="module")
-def browser(pytestconfig: pytest.Config) -> Iterator[Any]:
+def browser(pytestconfig: pytest.Config, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     if not CHROMIUM.exists():
         reason = f"{CHROMIUM} not found: install Debian chromium (apt-get install -y chromium)"
         report(pytestconfig, f"SKIP browser tests: {reason}")
         pytest.skip(reason)
     from playwright.sync_api import sync_playwright
 
+    exe = low_priority_chromium(tmp_path_factory.mktemp("chromium"))
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        b = p.chromium.launch(executable_path=str(exe), headless=True, args=CHROMIUM_ARGS)
         try:
             yield b
         finally:
@@ -185,16 +215,18 @@ def stack_factory(tmp_path: Path) -> Iterator[Callable[..., Stack]]:
     def start(pose: str, heartbeat_s: float = HEARTBEAT_S) -> Stack:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         facts = tmp_path / "ui-facts.json"
-        # CPU for the browser: software WebGL needs about a core, and two 1 kHz daemons took
-        # the rest of a 2-core box (page frozen for seconds, the master's commands stalled
-        # past the 100 ms watchdog, which rightly stops the robot until a new enable edge).
-        # So: no busy-wait before the deadlines (a fifth of a CPU each) and the watchdogs at
-        # their longest allowed setting. None of the tests here is
-        # about those watchdogs (tests/integration/test_daemons.py and test_faults.py are).
+        # CPU for the browser: software WebGL needs a core or more, and two 1 kHz daemons
+        # took the rest of a 2-core box (pages frozen for tens of seconds, heartbeats lapsed,
+        # the master's commands stalled past the 100 ms watchdog). So the daemons run light:
+        # loops at LOOP_HZ with no busy-wait before the deadlines, the watchdogs at their
+        # longest allowed setting. None of the tests here is about the loop rate or those
+        # watchdogs (tests/integration/test_daemons.py and test_faults.py are).
         light = tmp_path / "slave-light.toml"
-        light.write_text("spin_s = 0.0\n[safety]\ncmd_timeout = 0.5\n")
+        light.write_text(
+            f"spin_s = 0.0\n[sim]\ndt = {1.0 / LOOP_HZ}\n[safety]\ncmd_timeout = 0.5\n"
+        )
         light_master = tmp_path / "master-light.toml"
-        light_master.write_text("spin_s = 0.0\nlink_timeout = 1.0\n")
+        light_master.write_text(f"spin_s = 0.0\nrate = {LOOP_HZ}\nlink_timeout = 1.0\n")
         slave = Proc(
             [
                 "slave",
@@ -210,7 +242,7 @@ def stack_factory(tmp_path: Path) -> Iterator[Callable[..., Stack]]:
             tmp_path / "slave.log",
         )
         started.append(slave)
-        obs = Observer(endpoint)
+        obs = Observer(endpoint, feedback=False)
         observers.append(obs)
         obs.wait_for(lambda: bool(obs.states), TIMEOUT, "the slave's first state")
         master = Proc(
@@ -228,6 +260,8 @@ def stack_factory(tmp_path: Path) -> Iterator[Callable[..., Stack]]:
                 str(facts),
                 "--heartbeat-s",
                 str(heartbeat_s),
+                "--ui-rate",
+                str(UI_RATE),
                 "--config",
                 str(light_master),
             ],
@@ -280,7 +314,9 @@ def open_page(browser: Any, st: Stack) -> Page:
 
     # Watched, not intercepted: routing every request through playwright slowed the page.
     page.on("request", note)
+    t0 = time.monotonic()
     page.goto(st.url, timeout=TIMEOUT * 1000)
+    t_load = time.monotonic()
     # The 3D canvas laid out (polled on a timer: a page that is not in front gets few
     # animation frames, and ``wait_for_selector(..., visible)`` waits on them)
     page.wait_for_function(
@@ -301,7 +337,12 @@ def open_page(browser: Any, st: Stack) -> Page:
             and np.allclose(cam["position"], facts["view_camera"], atol=1e-3)
         )
 
+    t_ws = time.monotonic()
     wait_until(camera_ready, "the page's camera at the initial top view")
+    print(
+        f"page {cid}: loaded {t_load - t0:.1f} s, websocket {t_ws - t_load:.1f} s, "
+        f"camera {time.monotonic() - t_ws:.1f} s"
+    )
     return Page(page, int(cid), blocked)
 
 
@@ -398,9 +439,10 @@ def drive_forward(st: Stack, p: Page, speed: float = 0.2) -> float:
         )
     except AssertionError as exc:
         s, facts = st.state(), st.facts()
+        screenshot(p.page, "drive_forward_failed")
         raise AssertionError(
             f"{exc}; slave: {s.mode} ({s.stop_reason}), v {s.speed[0]:.3f} m/s; "
-            f"master: {facts['master']}; control: "
+            f"master: {facts['master']}; stylus: {facts['stylus']}; control: "
             f"{ {k: v for k, v in facts['control'].items() if k != 'events'} }; "
             f"events: {facts['control']['events'][-8:]}"
         ) from None
