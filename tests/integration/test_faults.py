@@ -25,6 +25,7 @@ from common import codec
 from common.keys import Keys
 from common.messages import Cmd, State
 from master.force_render import ForceRenderParams
+from master.node import STATUS_RATE
 from master.status import MasterStatus
 from tests.integration.conftest import Proc, free_port
 from tests.integration.fault_helpers import (
@@ -606,6 +607,10 @@ def test_any_feedback_keeps_the_device_force_bounded_finite_and_ramped(
         fake.close()
 
 
+STALL_AT_S = 4.0
+"""When fault 8's injected stall comes, seconds after the master's loop starts."""
+
+
 def test_a_haptic_loop_overrun_zeroes_the_force_and_raises_a_fault(
     procs, endpoint: str, tmp_path: Path
 ) -> None:
@@ -613,9 +618,9 @@ def test_a_haptic_loop_overrun_zeroes_the_force_and_raises_a_fault(
     obs = FaultObserver(endpoint)
     try:
         fake.payload = lambda: fake.feedback((20.0, 0.0))
-        # 3 ticks stalled by 5 ms each, 4 s after the loop starts
+        # 3 ticks stalled by 5 ms each, STALL_AT_S after the loop starts
         start_master_on_fake_slave(
-            procs, endpoint, tmp_path, obs, "--inject-fault", "master-stall@4,5"
+            procs, endpoint, tmp_path, obs, "--inject-fault", f"master-stall@{STALL_AT_S:g},5"
         )
         obs.wait_for(lambda: any(s.engaged for _, s in obs.status), 20, "engaged")
 
@@ -624,14 +629,27 @@ def test_a_haptic_loop_overrun_zeroes_the_force_and_raises_a_fault(
                 return sorted((s for _, s in obs.status), key=lambda s: s.seq)
 
         def raised_at(statuses: list[MasterStatus]) -> int | None:
-            """The first status that raised a loop fault after one that had not (on a slow box
-            the very first status may already carry a natural one, with nothing before it)."""
+            """The status that raised the stall's loop fault: the first raising one (after
+            one that had not), once the stall is due, with the stall's mark of at least two
+            overruns more within three statuses (they may straddle two status windows).
+
+            On a slow box natural loop faults come too, up to 4 a second here: the very
+            first status may carry one, CI saw one raised 3.1 s in, and one raised 3.9 s in
+            with no new overrun at all. The loop started about ``seq`` status periods before
+            the first status seen (later if it skipped ticks, so ``due`` errs early, by
+            0.5 s)."""
+            if not statuses:
+                return None
+            first = statuses[0]
+            due = first.stamp - first.seq / STATUS_RATE + STALL_AT_S - 0.5
             return next(
                 (
                     k
                     for k in range(1, len(statuses))
-                    if statuses[k].fault == "loop_overrun"
+                    if statuses[k].stamp >= due
+                    and statuses[k].fault == "loop_overrun"
                     and statuses[k].faults > statuses[k - 1].faults
+                    and max(s.overruns for s in statuses[k : k + 3]) >= statuses[k - 1].overruns + 2
                 ),
                 None,
             )
@@ -640,10 +658,7 @@ def test_a_haptic_loop_overrun_zeroes_the_force_and_raises_a_fault(
         statuses = by_seq()
         i = raised_at(statuses)
         assert i is not None
-        before, raised = statuses[i - 1], statuses[i]
-        assert raised.overruns > before.overruns and raised.faults > before.faults
-        # the stalled ticks' overruns may straddle two status windows
-        assert max(s.overruns for s in statuses[i : i + 3]) >= before.overruns + 2
+        raised = statuses[i]
         t_fault = raised.stamp
         obs.wait_until(t_fault + 1.5)
         after = obs.status_since(t_fault - 0.021)
