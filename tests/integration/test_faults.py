@@ -413,7 +413,8 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
                 m.put(m.make(True, FORWARD))
                 n += 1
             time.sleep(0.0005)
-        rate = n / (time.monotonic() - t0)
+        t_end = time.monotonic()
+        rate = n / (t_end - t0)
         last_seq = m.seq
         obs.wait_for(lambda: obs.feedback[-1][1].cmd_seq == last_seq, 5, "newest echoed")
         s1 = obs.last_state()
@@ -445,7 +446,12 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         # at ≈ 10 per tick most of them are superseded by a newer one of the same tick
         superseded = s1.rejects.get("superseded", 0) - s0.rejects.get("superseded", 0)
         assert superseded >= 0.5 * n, f"{superseded} of {n} commands superseded"
-        assert s1.speed[0] > 0.2
+        # and it drove meanwhile. Judged on the states of the flood itself: by the time the
+        # test has seen the newest seq echoed the robot may have stopped (100 ms without a
+        # command), as a CI run saw (v = 0 in the state at hand, the test's feedback callbacks
+        # behind its state ones after the flood).
+        flooded = [st for st in obs.states_since(t0 + 1.0) if st.stamp <= t_end]
+        assert flooded and max(st.speed[0] for st in flooded) > 0.2
     finally:
         m.close()
 
