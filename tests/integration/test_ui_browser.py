@@ -67,10 +67,14 @@ OPEN_ROOM = "5.5,1.5,90"
 """office.map: facing +Y with 8 m free ahead (the wall at y = 9.8 m)."""
 NEAR_WALL = "5.5,7.6,90"
 """office.map: facing +Y, the wall at y = 9.8 m 2.2 m ahead."""
-FREEZE_HEARTBEAT_S = 1.5
+FREEZE_HEARTBEAT_S = 3.0
 """Deadman heartbeat of the frozen-tab test [s] (product default 0.5 s): on the 2-core box
 software WebGL stalls the page for 0.5-1 s now and then (measured: a lapse 0.9 s after the
-deadman press, before any freeze), so the test freezes the page for much longer instead."""
+deadman press, before any freeze), so the test freezes the page for much longer instead
+(:data:`FREEZE_S`). 1.5 s failed once in CI: no lapse seen after the freeze, most likely
+because a natural one had already released the deadman before it."""
+FREEZE_S = 8.0
+"""How long the frozen-tab test hangs the page's main thread [s]."""
 HEARTBEAT_S = 10.0
 """Deadman heartbeat of the tests' master [s]: software WebGL on a loaded 2-core box can
 stall a page for seconds (measured: no animation frame in 3 s with load average 7), and only
@@ -659,14 +663,17 @@ def test_a_frozen_tab_releases_the_deadman(
     p = open_page(browser, st)
     drive_forward(st, p)
     try:
+        # a lapse before the freeze (a stalled page) would leave nothing for the freeze to do
+        assert st.control()["deadman_on"], f"deadman already off: {st.control()['events']}"
         t_freeze = time.monotonic()
-        # Hang the page's main thread for 4 s; its websocket stays open meanwhile.
+        # Hang the page's main thread; its websocket stays open meanwhile.
         p.page.evaluate(
-            "() => { const t = performance.now(); while (performance.now() - t < 4000) {} }"
+            "() => { const t = performance.now(); while (performance.now() - t < "
+            f"{1e3 * FREEZE_S:.0f}) {{}} }}"
         )
         wait_until(
             lambda: (st.event_time("heartbeat_lapse", p.cid) or 0.0) > t_freeze,
-            "the heartbeat lapse in the master's facts",
+            f"the heartbeat lapse in the master's facts (events: {st.control()['events']})",
         )
         lapse = st.event_time("heartbeat_lapse", p.cid)
         assert lapse is not None
