@@ -74,8 +74,9 @@ class Observer:
     """A Zenoh session of the test that records state and feedback of one robot."""
 
     def __init__(self, endpoint: str, robot: str = "p3dx", *, feedback: bool = True) -> None:
-        """``feedback=False`` records ``state`` only: decoding the 1 kHz feedback (and
-        re-checking every waiting predicate on each) took a fifth of a CPU."""
+        """``feedback=False`` records ``state`` only: with the 1 kHz feedback decoded (and
+        every waiting predicate re-checked on each) the browser tests' process took 20-28 %
+        of a CPU in ``top`` on the 2-core box, under 5 % without."""
         self.keys = Keys(robot)
         self.session = zenoh.open(make_config("peer", listen=[], connect=[endpoint]))
         self.states: list[tuple[float, State]] = []

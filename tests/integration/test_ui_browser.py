@@ -92,8 +92,10 @@ def needs_cpus(config: pytest.Config) -> None:
     daemons froze pages for tens of seconds and stalled the master's commands past the
     slave's watchdog. With the daemons light (:data:`LOOP_HZ`, :data:`UI_RATE`) and Chromium
     niced (:func:`low_priority_chromium`) all six tests passed there in 247 s (2026-12-20),
-    after one run failing only on the stylus bug its E-stop test found. The gate stays until
-    they have a record of clean runs; ``TELEOP_BROWSER_TESTS=1`` runs them anyway.
+    after one run failing only on the stylus bug its E-stop test found, and twice more after.
+    A fresh-clone run without the gate then failed the frozen-tab test (no heartbeat lapse
+    within 60 s), so the gate stays until that is understood; ``TELEOP_BROWSER_TESTS=1``
+    runs them anyway.
     """
     cpus = os.cpu_count() or 1
     if cpus >= MIN_CPUS or os.environ.get("TELEOP_BROWSER_TESTS") == "1":
