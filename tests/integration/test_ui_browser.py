@@ -15,7 +15,6 @@ import base64
 import dataclasses
 import json
 import math
-import os
 import shutil
 import time
 from collections.abc import Callable, Iterator
@@ -75,51 +74,25 @@ deadman press, before any freeze), so the test freezes the page for much longer 
 because a natural one had already released the deadman before it."""
 FREEZE_S = 8.0
 """How long the frozen-tab test hangs the page's main thread [s]."""
+FREEZE_ATTEMPTS = 3
+"""Drives the frozen-tab test may start before one is still armed when it freezes the page
+(a natural lapse before the freeze re-arms; three in a row fail the test)."""
 HEARTBEAT_S = 10.0
 """Deadman heartbeat of the tests' master [s]: software WebGL on a loaded 2-core box can
 stall a page for seconds (measured: no animation frame in 3 s with load average 7), and only
 the frozen-tab test is about the heartbeat itself."""
 
 
-MIN_CPUS = 4
-"""CPUs needed for the tests that drive the robot from the page (see :func:`needs_cpus`)."""
-
-
-def needs_cpus(config: pytest.Config) -> None:
-    """Skip, with the reason printed, on a machine with fewer than :data:`MIN_CPUS` CPUs.
-
-    Measured on the 2-core box: at first Chromium's software WebGL beside the two 1 kHz
-    daemons froze pages for tens of seconds and stalled the master's commands past the
-    slave's watchdog. With the daemons light (:data:`LOOP_HZ`, :data:`UI_RATE`) and Chromium
-    niced (:func:`low_priority_chromium`) all six tests passed there in 247 s (2026-12-20),
-    after one run failing only on the stylus bug its E-stop test found, and twice more after.
-    A fresh-clone run without the gate then failed the frozen-tab test (no heartbeat lapse
-    within 60 s), so the gate stays until that is understood; ``TELEOP_BROWSER_TESTS=1``
-    runs them anyway.
-    """
-    cpus = os.cpu_count() or 1
-    if cpus >= MIN_CPUS or os.environ.get("TELEOP_BROWSER_TESTS") == "1":
-        return
-    reason = (
-        f"{cpus} CPUs < {MIN_CPUS}: the drive tests have no record of clean runs on a box "
-        "this small yet (set TELEOP_BROWSER_TESTS=1 to run them, about 4 minutes)"
-    )
-    report(config, f"SKIP browser drive test: {reason}")
-    pytest.skip(reason)
-
-
-@pytest.fixture
-def drive_box(pytestconfig: pytest.Config) -> None:
-    """Marks a test that drives the robot from the page (skipped on small machines)."""
-    needs_cpus(pytestconfig)
-
-
-def wait_until(cond: Callable[[], object], what: str, timeout: float = TIMEOUT) -> None:
-    """Poll ``cond`` every 20 ms until it is truthy; fail naming ``what`` after ``timeout``."""
+def wait_until(
+    cond: Callable[[], object], what: str | Callable[[], str], timeout: float = TIMEOUT
+) -> None:
+    """Poll ``cond`` every 20 ms until it is truthy; fail naming ``what`` after ``timeout``
+    (a callable ``what`` is asked at the timeout, to tell the state things were left in)."""
     deadline = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+            told = what() if callable(what) else what
+            pytest.fail(f"timed out after {timeout} s waiting for {told}")
         time.sleep(0.02)
 
 
@@ -533,7 +506,7 @@ def test_page_loads_offline_and_shows_map_robot_and_scan(
 
 
 def test_dragging_the_stylus_forward_drives_the_robot_forward_and_shows_the_wall_force(
-    drive_box: None, browser: Any, stack_factory: Callable[..., Stack]
+    browser: Any, stack_factory: Callable[..., Stack]
 ) -> None:
     st = stack_factory(NEAR_WALL)
     p = open_page(browser, st)
@@ -564,7 +537,7 @@ def test_dragging_the_stylus_forward_drives_the_robot_forward_and_shows_the_wall
 
 
 def test_estop_stops_the_robot_within_200_ms_and_latches_until_reset(
-    drive_box: None, browser: Any, stack_factory: Callable[..., Stack]
+    browser: Any, stack_factory: Callable[..., Stack]
 ) -> None:
     st = stack_factory(OPEN_ROOM)
     p1 = open_page(browser, st)
@@ -603,7 +576,7 @@ def test_estop_stops_the_robot_within_200_ms_and_latches_until_reset(
 
 
 def test_a_second_page_cannot_drive_while_the_first_holds_control(
-    drive_box: None, browser: Any, stack_factory: Callable[..., Stack]
+    browser: Any, stack_factory: Callable[..., Stack]
 ) -> None:
     st = stack_factory(OPEN_ROOM)
     p1 = open_page(browser, st)
@@ -643,7 +616,7 @@ def test_a_second_page_cannot_drive_while_the_first_holds_control(
 
 
 def test_closing_the_controlling_tab_stops_the_robot(
-    drive_box: None, browser: Any, stack_factory: Callable[..., Stack]
+    browser: Any, stack_factory: Callable[..., Stack]
 ) -> None:
     st = stack_factory(OPEN_ROOM)
     p = open_page(browser, st)
@@ -659,24 +632,43 @@ def test_closing_the_controlling_tab_stops_the_robot(
 
 
 def test_a_frozen_tab_releases_the_deadman(
-    drive_box: None, browser: Any, stack_factory: Callable[..., Stack]
+    pytestconfig: pytest.Config, browser: Any, stack_factory: Callable[..., Stack]
 ) -> None:
     st = stack_factory(OPEN_ROOM, heartbeat_s=FREEZE_HEARTBEAT_S)
     p = open_page(browser, st)
-    drive_forward(st, p)
     try:
-        # a lapse before the freeze (a stalled page) would leave nothing for the freeze to do
-        assert st.control()["deadman_on"], f"deadman already off: {st.control()['events']}"
+        for attempt in range(1, FREEZE_ATTEMPTS + 1):
+            drive_forward(st, p)
+            if st.control()["deadman_on"]:
+                break
+            # A page stall of its own outlasted the heartbeat before the freeze: the
+            # watchdog did its job, but left the freeze nothing to release. Arm again.
+            events = st.control()["events"]
+            assert any(k == "heartbeat_lapse" and c == p.cid for _, k, c in events), (
+                f"deadman off before the freeze, and not by a lapse: {events}"
+            )
+            report(pytestconfig, f"frozen tab: natural heartbeat lapse before freeze {attempt}")
+            p.page.mouse.up()
+            wait_until(lambda: not st.facts()["stylus"]["dragging"], "the stylus let go")
+        else:
+            pytest.fail(f"{FREEZE_ATTEMPTS} natural lapses in a row: {st.control()['events']}")
         t_freeze = time.monotonic()
         # Hang the page's main thread; its websocket stays open meanwhile.
         p.page.evaluate(
             "() => { const t = performance.now(); while (performance.now() - t < "
             f"{1e3 * FREEZE_S:.0f}) {{}} }}"
         )
-        wait_until(
-            lambda: (st.event_time("heartbeat_lapse", p.cid) or 0.0) > t_freeze,
-            f"the heartbeat lapse in the master's facts (events: {st.control()['events']})",
-        )
+        t_thawed = time.monotonic()
+
+        def left_in() -> str:
+            log = [ln for ln in st.master.output().splitlines() if "heartbeat" in ln]
+            return (
+                f"the heartbeat lapse in the master's facts (freeze at {t_freeze:.3f}, "
+                f"evaluate returned after {t_thawed - t_freeze:.1f} s; control: "
+                f"{st.control()}; master log on heartbeats: {log[-5:]})"
+            )
+
+        wait_until(lambda: (st.event_time("heartbeat_lapse", p.cid) or 0.0) > t_freeze, left_in)
         lapse = st.event_time("heartbeat_lapse", p.cid)
         assert lapse is not None
         assert st.event_time("disconnect", p.cid) is None  # still connected: not a tab close
