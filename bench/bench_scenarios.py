@@ -9,6 +9,11 @@ the tick wrapped in a timer and prints the microseconds per 1 ms control tick ea
 many of the per-tick modules ran compiled (``make native``, common/native.py); --profile needs
 the interpreted sources (``make clean-native``), since compiled code calls its functions
 directly and cannot be wrapped.
+
+The same box of this kind ran the runner 5x faster one day than another, so each run also
+prints how fast the box was: a reference loop of plain Python (the ``timeit`` one-liner the
+docs quote) and the share of CPU time the hypervisor stole (``steal`` in /proc/stat) while
+the scenarios ran.
 """
 
 from __future__ import annotations
@@ -18,8 +23,10 @@ import collections
 import platform
 import tempfile
 import time
+import timeit
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import common.lockstep as lockstep
@@ -28,6 +35,34 @@ from common.scenario import load_scenario, shipped_scenarios
 
 TARGET = 20.0
 """Required real-time factor on amroffice-tour."""
+
+
+REFERENCE = "sum(math.sqrt(i) for i in range(1000))"
+"""The box-speed reference: ``python -m timeit -s "import math" "<this>"``."""
+
+
+def reference_us() -> float:
+    """Best of 5 timings of :data:`REFERENCE` [µs per loop]: how fast this box runs Python."""
+    timer = timeit.Timer(REFERENCE, setup="import math")
+    number = 200
+    return min(timer.repeat(repeat=5, number=number)) / number * 1e6
+
+
+def cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) jiffies of all CPUs from /proc/stat, None where there is none."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    except OSError:
+        return None
+    values = [int(f) for f in fields[:8]]  # user nice system idle iowait irq softirq steal
+    return values[7], sum(values)
+
+
+def steal_share(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """Fraction of CPU time stolen by the hypervisor between two :func:`cpu_ticks` readings."""
+    if before is None or after is None or after[1] <= before[1]:
+        return None
+    return (after[0] - before[0]) / (after[1] - before[1])
 
 
 def run_once(name: str) -> tuple[lockstep.Outcome, float]:
@@ -137,7 +172,13 @@ def main() -> None:
         f"1 ms control period, master at 1 kHz, {len(compiled)} of {len(native.MODULES)} "
         f"per-tick modules compiled with mypyc"
     )
+    ref = reference_us()
+    print(
+        f"  box speed: {ref:.0f} us per reference loop "
+        f'(python -m timeit -s "import math" "{REFERENCE}"; lower is faster)'
+    )
     results: dict[str, float] = {}
+    ticks0 = cpu_ticks()
     for name in args.scenarios:
         outcome, cpu = run_once(name)
         results[name] = outcome.realtime_factor
@@ -147,6 +188,10 @@ def main() -> None:
             f"{outcome.sim_time / cpu:5.1f}x CPU time "
             f"({outcome.wall_time / outcome.sim_time * 1e3:.0f} us per control tick)"
         )
+    stolen = steal_share(ticks0, cpu_ticks())
+    if stolen is not None:
+        print(f"  CPU time stolen by the hypervisor meanwhile: {100.0 * stolen:.1f} %")
+    print(f"  box speed after: {reference_us():.0f} us per reference loop")
     if "amroffice-tour" in results:
         rtf = results["amroffice-tour"]
         verdict = "meets" if rtf >= TARGET else "is BELOW"
