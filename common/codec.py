@@ -32,7 +32,7 @@ import msgpack
 from common import SCHEMA_VERSION
 from common.errors import ProtocolError
 from common.keys import ID_MAX_LEN, is_valid_id
-from common.messages import MODES, Cmd, Feedback, Info, Message, Scan, State
+from common.messages import MODES, Cmd, Feedback, Info, Message, Reset, ResetReply, Scan, State
 
 M = TypeVar("M", bound=Message)
 
@@ -58,12 +58,15 @@ FEEDBACK_MAX_BYTES: Final = 1024
 STATE_MAX_BYTES: Final = 4096
 SCAN_MAX_BYTES: Final = 65536
 INFO_MAX_BYTES: Final = 16384
+RESET_MAX_BYTES: Final = 1024
 MAX_BYTES: Final[dict[type[Message], int]] = {
     Cmd: CMD_MAX_BYTES,
     Feedback: FEEDBACK_MAX_BYTES,
     State: STATE_MAX_BYTES,
     Scan: SCAN_MAX_BYTES,
     Info: INFO_MAX_BYTES,
+    Reset: RESET_MAX_BYTES,
+    ResetReply: RESET_MAX_BYTES,
 }
 """Largest accepted payload per message type, bytes (any valid message fits its limit)."""
 
@@ -302,6 +305,12 @@ _FIELDS: dict[type[Message], list[tuple[str, Check]]] = {
         ("schema", integer(1, 2**31 - 1)),
         ("rejects", _counts),
     ],
+    Reset: [("session", _session)],
+    ResetReply: [
+        ("done", boolean),
+        ("reason", string(128)),
+        ("pose", vector(3, POSITION_MAX)),
+    ],
 }
 
 
@@ -421,6 +430,16 @@ def decode_scan(data: bytes | bytearray | memoryview) -> Scan:
 def decode_info(data: bytes | bytearray | memoryview) -> Info:
     """Decode an ``info`` reply payload."""
     return decode(Info, data)
+
+
+def decode_reset(data: bytes | bytearray | memoryview) -> Reset:
+    """Decode a ``reset`` request payload."""
+    return decode(Reset, data)
+
+
+def decode_reset_reply(data: bytes | bytearray | memoryview) -> ResetReply:
+    """Decode a ``reset`` reply payload."""
+    return decode(ResetReply, data)
 
 
 def field_names(cls: type[Message]) -> Sequence[str]:

@@ -8,6 +8,7 @@ All keys live under ``teleop/<robot>`` (see docs/protocol.md):
 ``teleop/<robot>/state``        slave → master, 50 Hz
 ``teleop/<robot>/scan``         slave → master, 10 Hz
 ``teleop/<robot>/info``         queryable on the slave
+``teleop/<robot>/reset``        queryable on the slave (reset pose)
 ``teleop/<robot>/alive/slave``  liveliness token of the slave
 ``teleop/<robot>/alive/master/<session>``  liveliness token of one master session
 =============================  ==========================================================
@@ -92,6 +93,11 @@ class Keys:
     def info(self) -> str:
         """Queryable on the slave answering with one Info message."""
         return f"{self.prefix}/info"
+
+    @property
+    def reset(self) -> str:
+        """Queryable on the slave: put the robot back at its start pose (Reset → ResetReply)."""
+        return f"{self.prefix}/reset"
 
     @property
     def alive_slave(self) -> str:

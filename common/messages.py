@@ -182,14 +182,49 @@ class Info:
     """Rejected incoming messages by reason tag so far, each ≥ 0."""
 
 
-Message = Cmd | Feedback | State | Scan | Info
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Reset:
+    """Payload of a ``get`` on the slave's ``reset`` queryable: put the robot back at its start
+    pose, at rest (the operator UI's *Reset pose*)."""
+
+    v: int = SCHEMA_VERSION
+    """Schema version of the sender."""
+    seq: int
+    """Request counter of the master session, ≥ 0."""
+    stamp: float
+    """Master's monotonic clock when asking, s."""
+    session: str
+    """Master session asking: it must hold control of the robot, or nobody may."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class ResetReply:
+    """Reply of the slave's ``reset`` queryable."""
+
+    v: int = SCHEMA_VERSION
+    """Schema version of the sender."""
+    seq: int
+    """The request's ``seq``."""
+    stamp: float
+    """Slave's monotonic clock when replying, s."""
+    done: bool
+    """Whether the robot was put back at its start pose."""
+    reason: str
+    """Why not ("" when done), ≤ 128 characters."""
+    pose: Vec3
+    """Robot pose once the request was handled [m, m, rad]."""
+
+
+Message = Cmd | Feedback | State | Scan | Info | Reset | ResetReply
 """Any wire message."""
 
-MESSAGE_TYPES: Final[tuple[type[Message], ...]] = (Cmd, Feedback, State, Scan, Info)
+MESSAGE_TYPES: Final[tuple[type[Message], ...]] = (
+    Cmd, Feedback, State, Scan, Info, Reset, ResetReply,
+)  # fmt: skip
 """Every wire message class, in protocol order."""
 
 
-def examples() -> tuple[Cmd, Feedback, State, Scan, Info]:
+def examples() -> tuple[Cmd, Feedback, State, Scan, Info, Reset, ResetReply]:
     """One representative instance of each message, in protocol order.
 
     Used by docs/protocol.md (example payloads and sizes), bench/bench_codec.py and the tests;
@@ -267,4 +302,6 @@ def examples() -> tuple[Cmd, Feedback, State, Scan, Info]:
             schema=SCHEMA_VERSION,
             rejects={},
         ),
+        Reset(seq=3, stamp=5330.25, session="9f2c4e1ab07d3e55"),
+        ResetReply(seq=3, stamp=1050.1, done=True, reason="", pose=(5.5, 1.5, 1.5708)),
     )

@@ -21,10 +21,10 @@ import numpy as np
 import zenoh
 
 from common import codec
-from common.errors import ProtocolError
+from common.errors import ProtocolError, TeleopError
 from common.keys import Keys, new_session_id
 from common.link import Link, ShimParams
-from common.messages import Feedback, Scan, State
+from common.messages import Feedback, Reset, ResetReply, Scan, State
 from common.rate import RateLoop, prepare_loop
 from common.rejects import RejectCounter
 from common.zenoh_config import open_session
@@ -46,6 +46,8 @@ RTT_SAMPLE = 20_000
 """Round trips kept for the shutdown summary's percentiles (20 s at 1 kHz, < 1 MB)."""
 STATUS_RATE = 50.0
 """``master/status`` publication rate [Hz]."""
+RESET_TIMEOUT = 2.0
+"""How long *Reset pose* waits for the slave's answer [s]."""
 STALL_TICKS = 3
 """Ticks stalled by ``--inject-fault master-stall@SECONDS,MS``."""
 
@@ -76,6 +78,10 @@ class MasterNode:
         self.device_step = device_step
         self.keys = Keys(robot_id)
         self.session_id = new_session_id()
+        self._session: zenoh.Session | None = None
+        """The Zenoh session while :meth:`run` runs (for :meth:`request_reset`)."""
+        self._reset_seq = 0
+        self.reset_rejects = RejectCounter("reset reply")
         self.zenoh_config = zenoh_config
         self.shim = (shim or ShimParams()).make()
         self.link = Link(self.shim)
@@ -182,6 +188,7 @@ class MasterNode:
     # --- loop --------------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> int:
         with open_session(self.zenoh_config) as session:
+            self._session = session
             token = session.liveliness().declare_token(self.keys.alive_master(self.session_id))
             cmd_pub = session.declare_publisher(self.keys.cmd, express=True)
             status_pub = session.declare_publisher(status_key(self.keys))
@@ -207,8 +214,33 @@ class MasterNode:
                 for sub in subs:
                     sub.undeclare()
                 token.undeclare()
+                self._session = None
         log.info("master stopped cleanly")
         return 0
+
+    def request_reset(self, timeout: float = RESET_TIMEOUT) -> ResetReply:
+        """Ask the slave to put the robot back at its start pose (any thread but the loop's:
+        it waits up to ``timeout`` [s] for the reply). The reply says whether it did and why
+        not; raises TeleopError when there is no answer to tell."""
+        session = self._session
+        if session is None:
+            raise TeleopError("reset pose: the master is not connected")
+        self._reset_seq += 1
+        ask = Reset(seq=self._reset_seq, stamp=time.monotonic(), session=self.session_id)
+        errors: list[str] = []
+        for reply in session.get(self.keys.reset, payload=codec.encode(ask), timeout=timeout):
+            if reply.ok is None:
+                err = reply.err
+                errors.append("error" if err is None else err.payload.to_bytes().decode("replace"))
+                continue
+            try:
+                return codec.decode_reset_reply(reply.ok.payload.to_bytes())
+            except ProtocolError as exc:
+                self.reset_rejects.reject(exc)
+                errors.append(f"bad reply ({exc.reason})")
+        raise TeleopError(
+            "reset pose: " + ("; ".join(errors) or f"no slave answered within {timeout:g} s")
+        )
 
     def link_up(self, now: float) -> bool:
         """Slave token alive and feedback fresher than ``link_timeout``."""

@@ -7,6 +7,8 @@ counts as held only while the controller's page keeps up its heartbeat
 (:mod:`master.ui_heartbeat`): a lapse releases it, and the operator must tick it again.
 E-STOP (any browser, by default) latches until the controller presses *Reset E-stop*; the
 deadman is released with it, so the robot moves again only after a fresh deadman press.
+*Reset pose* (the controller, deadman off) asks the slave, through :attr:`reset_pose`, to put
+the robot back at its start pose; the page is told what the slave answered.
 
 All state sits behind one lock; viser runs the widget callbacks on its thread pool.
 """
@@ -28,6 +30,8 @@ from master.ui_widgets import Widgets, build_widgets, show
 _log = logging.getLogger(__name__)
 
 Callback = Callable[[], None]
+ResetPose = Callable[[], str]
+"""Ask the slave for *Reset pose*; returns "" if done, else why not (blocks ≤ a few s)."""
 ControllerCallback = Callable[[Any], None]
 """Called with the controlling ``viser.ClientHandle``, or None when control is free."""
 
@@ -68,6 +72,10 @@ class ControlArbiter:
         self.heartbeat_s = heartbeat_s
         self.control_lost_cbs: list[Callback] = []
         self.controller_cbs: list[ControllerCallback] = []
+        self.reset_pose: ResetPose | None = None
+        """Set by the master (``master.ui_link``); None: *Reset pose* says it is unavailable."""
+        self.last_reset: dict[str, object] | None = None
+        """The last *Reset pose* answer: t [s, monotonic], client, done, reason."""
         self.events: collections.deque[tuple[float, str, int]] = collections.deque(maxlen=100)
         """Recent control events (t [s, monotonic], what, client id), oldest first."""
         server.on_client_connect(self._on_connect)
@@ -136,6 +144,7 @@ class ControlArbiter:
                 "heartbeat_age": min(self._clock() - self._alive_at, 1e9),
                 "heartbeats": self.beats,
                 "events": [list(e) for e in self.events],
+                "last_reset": self.last_reset,
             }
 
     def close(self) -> None:
@@ -176,6 +185,7 @@ class ControlArbiter:
         w.release.on_click(lambda e: self._release(e.client_id, "released"))
         w.estop.on_click(lambda e: self._press_estop(e.client_id))
         w.reset_estop.on_click(lambda e: self._reset_estop(e.client_id))
+        w.reset_pose.on_click(lambda e: self._reset_pose(e.client_id))
         w.deadman.on_update(lambda e: self._set_deadman(e.client_id, bool(e.target.value)))
         w.force_scale.on_update(lambda e: self._set_slider(e.client_id, "force_scale", e.target))
         w.max_speed.on_update(lambda e: self._set_slider(e.client_id, "max_speed", e.target))
@@ -251,6 +261,37 @@ class ControlArbiter:
             self.events.append((self._clock(), "estop_reset", cid))
         _log.info("E-stop reset by browser %d", cid)
         self.refresh()
+
+    def _reset_pose(self, cid: int | None) -> None:
+        """*Reset pose* pressed (viser's thread pool: waiting for the slave blocks only it)."""
+        with self._lock:
+            w = self._clients.get(cid) if cid is not None else None
+            if cid is None or w is None or cid != self._controller:
+                return
+            if self._deadman_on:
+                why = "release the deadman first"
+            else:
+                why = "this master cannot reach a slave" if self.reset_pose is None else ""
+            self.events.append((self._clock(), "reset_pose", cid))
+        if not why and self.reset_pose is not None:
+            try:
+                why = self.reset_pose()
+            except Exception as exc:  # TeleopError (no answer) or anything unforeseen
+                why = str(exc)
+        done = not why
+        with self._lock:
+            self.last_reset = {"t": self._clock(), "client": cid, "done": done, "reason": why}
+            self.events.append((self._clock(), "reset_done" if done else "reset_refused", cid))
+        if done:
+            _log.info("browser %d: pose reset", cid)
+        else:
+            _log.warning("browser %d: reset pose refused: %s", cid, why)
+        w.client.add_notification(
+            "Pose reset" if done else "Reset pose refused",
+            "The robot is back at its start pose." if done else why,
+            auto_close_seconds=5.0,
+            color="green" if done else "red",
+        )
 
     def _set_deadman(self, cid: int | None, on: bool) -> None:
         if cid is None:  # our own assignment echoing back

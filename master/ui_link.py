@@ -5,6 +5,7 @@
   reports it, so the master's engage rule (a fresh press while the link is up) applies.
   E-STOP and a lost controller drop it at once; the next 1 kHz command carries
   ``enable = false``.
+- *Reset pose* asks the slave's ``reset`` queryable (``MasterNode.request_reset``).
 - *Max speed* scales ŷ̇ and ŷ̈ (:func:`cap_speed`); *Force scale* scales the rendered force
   (in ``ViserStylus.render``).
 - Status (link, RTT, slave loop and overruns, mode, contacts, clearance, L) is refreshed on
@@ -74,6 +75,7 @@ class UiLink:
             return out
 
         node.command_filter = limit
+        ui.controls.reset_pose = self._reset_pose
         ui.on_control_lost(self._on_control_lost)
         ui.add_frame_hook(self._refresh)
 
@@ -82,6 +84,11 @@ class UiLink:
         fx, fy = self.node.core.last_force_world
         self.ui.force(fx, fy)
         self._engaged = tick.engaged
+
+    def _reset_pose(self) -> str:
+        """*Reset pose* from the controlling page: "" if the slave did it, else why not."""
+        reply = self.node.request_reset()
+        return "" if reply.done else reply.reason or "refused by the slave"
 
     def _on_control_lost(self) -> None:
         _log.warning("no browser holds control: deadman released, the robot stops")

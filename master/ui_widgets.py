@@ -21,6 +21,7 @@ class Widgets:
     deadman: Any
     estop: Any
     reset_estop: Any
+    reset_pose: Any
     force_scale: Any
     max_speed: Any
 
@@ -43,6 +44,9 @@ def build_widgets(client: Any, force_scale: float, max_speed: float, top: float)
             ),
             estop=gui.add_button("E-STOP", color="red"),
             reset_estop=gui.add_button("Reset E-stop", disabled=True),
+            reset_pose=gui.add_button(
+                "Reset pose", disabled=True, hint="robot back to its start pose (deadman off)"
+            ),
             force_scale=gui.add_slider("Force scale", 0.0, 2.0, 0.05, force_scale, disabled=True),
             max_speed=gui.add_slider("Max speed [m/s]", 0.0, top, 0.05, max_speed, disabled=True),
         )
@@ -78,5 +82,6 @@ def show(
     w.deadman.disabled = not mine or estop
     w.estop.disabled = estop or not (mine or observer_estop)
     w.reset_estop.disabled = not (mine and estop)
+    w.reset_pose.disabled = not mine or deadman_on
     w.force_scale.value, w.max_speed.value = force_scale, max_speed
     w.force_scale.disabled = w.max_speed.disabled = not mine

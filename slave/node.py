@@ -24,9 +24,10 @@ import zenoh
 
 from common import SCHEMA_VERSION, __version__, codec
 from common.config import param, validate
+from common.errors import ProtocolError
 from common.keys import Keys
 from common.link import Link, ShimParams
-from common.messages import Info, State
+from common.messages import Info, ResetReply, State
 from common.rate import RateLoop, prepare_loop
 from common.rejects import RejectCounter
 from common.zenoh_config import open_session
@@ -39,6 +40,7 @@ from slave.messages_out import (
     scan_msg,
     state_msg,
 )
+from slave.reset import ResetDesk, refusal
 from slave.sim import Command, SimParams, SimRobot, Tick
 from slave.supervisor import SCAN_STALE, SafetyParams, Supervisor
 from slave.world import World
@@ -92,6 +94,12 @@ class SlaveNode:
         self.realtime = realtime
         self.keys = Keys(robot_id)
         self.robot = SimRobot(world, config.sim, start, seed=seed)
+        self.start = start
+        """Where *Reset pose* puts the robot back (x [m], y [m], φ [rad])."""
+        self.resets = ResetDesk()
+        self.reset_rejects = RejectCounter("reset request")
+        self._decision_drives = False
+        self._speed = (0.0, 0.0)
         self.supervisor = Supervisor(config.safety)
         self.rejects = RejectCounter("cmd")
         self.zenoh_config = zenoh_config
@@ -134,10 +142,50 @@ class SlaveNode:
             },
             software=__version__,
             schema=SCHEMA_VERSION,
-            rejects=self.rejects.snapshot(),
+            rejects={
+                **self.rejects.snapshot(),
+                **{f"reset_{k}": n for k, n in self.reset_rejects.snapshot().items()},
+            },
         )
         with query:
             query.reply(self.keys.info, codec.encode(info))
+
+    def _on_reset(self, query: zenoh.Query) -> None:
+        """A master's *Reset pose* (Zenoh thread): validated here, done by the loop."""
+        with query:
+            payload = query.payload
+            try:
+                req = codec.decode_reset(b"" if payload is None else payload.to_bytes())
+            except ProtocolError as exc:
+                self.reset_rejects.reject(exc)
+                query.reply_err(f"{exc.reason}: {exc.detail}".encode())
+                return
+            done, reason = self.resets.ask(req.session)
+            reply = ResetReply(
+                seq=req.seq,
+                stamp=time.monotonic(),
+                done=done,
+                reason=reason[:128],
+                pose=self.robot.pose(),
+            )
+            query.reply(self.keys.reset, codec.encode(reply))
+
+    def _reset(self, session: str) -> str:
+        """Loop thread: put the robot back at its start pose if ``session`` may; or say why not."""
+        v, w = self._speed
+        why = refusal(session, self.supervisor.controller, self._decision_drives, v, w)
+        if why:
+            log.info("reset pose refused to master session %s: %s", session, why)
+            return why
+        self.robot.reset(self.start)
+        self._speed = (0.0, 0.0)
+        log.info(
+            "pose reset to (%.2f, %.2f, %.1f deg) by master session %s",
+            *self.start[:2],
+            math.degrees(self.start[2]),
+            session,
+        )
+        return ""
 
     # --- loop ------------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> int:
@@ -158,7 +206,10 @@ class SlaveNode:
                     self.keys.alive_master_all, self._on_token, history=True
                 ),
             ]
-            queryable = session.declare_queryable(self.keys.info, self._on_info)
+            queryables = [
+                session.declare_queryable(self.keys.info, self._on_info),
+                session.declare_queryable(self.keys.reset, self._on_reset),
+            ]
             log.info(
                 "slave %s up in %s at (%.2f, %.2f, %.1f deg); keys %s/*",
                 self.keys.robot,
@@ -171,7 +222,8 @@ class SlaveNode:
                 self._loop(stop, cmds, link, fb, st, sc)
             finally:
                 self._shutdown(session)
-                queryable.undeclare()
+                for queryable in queryables:
+                    queryable.undeclare()
                 for sub in subs:
                     sub.undeclare()
                 token.undeclare()
@@ -208,7 +260,12 @@ class SlaveNode:
                 sup.token(*self.tokens.popleft())
             self._drain_cmds(cmds, now)
             decision = sup.decide(now)
+            self._decision_drives = (
+                decision.drive and decision.cmd is not None and decision.cmd.enable
+            )
+            self.resets.serve(self._reset)
             tick = self.robot.step(command_for(decision))
+            self._speed = tick.speed
             self._update_mode(decision.drive, decision.stop_reason, tick)
             if tick.new_scan:
                 sup.scan(now)

@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from common import SCHEMA_VERSION
+from common import SCHEMA_VERSION, codec
 from common.keys import Keys
+from common.messages import Reset, ResetReply
 from slave.node import SlaveConfig
 from tests.integration.conftest import Observer
+from tests.integration.fault_helpers import FORWARD, FakeMaster
 
 pytestmark = pytest.mark.integration
 
@@ -279,3 +281,58 @@ def test_a_second_master_cannot_drive_and_is_told_who_holds_control(
     assert observer.last_state().rejects.get("foreign_session", 0) > 100
     first.signal(signal.SIGTERM)
     assert first.wait(timeout=5) == 0
+
+
+def ask_reset(fm: FakeMaster, seq: int) -> ResetReply:
+    """A *Reset pose* request of ``fm``'s session to the slave, as the master sends it."""
+    ask = Reset(seq=seq, stamp=time.monotonic(), session=fm.session_id)
+    replies = [
+        r.ok
+        for r in fm.session.get(fm.keys.reset, payload=codec.encode(ask), timeout=5.0)
+        if r.ok is not None
+    ]
+    assert len(replies) == 1, f"{len(replies)} replies to reset {seq}"
+    reply = codec.decode_reset_reply(replies[0].payload.to_bytes())
+    assert reply.seq == seq
+    return reply
+
+
+def test_reset_pose_puts_the_robot_back_only_for_its_controller_and_only_at_rest(
+    procs, endpoint: str, observer: Observer
+) -> None:
+    slave = start_slave(procs, endpoint, OPEN_ROOM)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    start = observer.last_state().pose
+    driver, other = FakeMaster(endpoint), FakeMaster(endpoint)
+    try:
+        driver.engage()
+        driver.start_stream(True, FORWARD)
+        observer.wait_for(lambda: observer.last_state().speed[0] > 0.2, 20, "driving")
+        refused = ask_reset(other, 1)  # someone else holds control
+        assert not refused.done and driver.session_id in refused.reason
+        refused = ask_reset(driver, 1)  # its own robot, but driving
+        assert not refused.done and "deadman" in refused.reason
+        assert refused.pose[1] > start[1]  # where the robot is: not moved back
+        driver.stop_stream()
+        driver.start_stream(False, (0.0, 0.0))  # deadman released, still in control
+        observer.wait_for(lambda: abs(observer.last_state().speed[0]) < 1e-3, 10, "at rest")
+        moved = observer.last_state().pose
+        assert moved[1] - start[1] > 0.05  # it drove: the reset has something to undo
+        done = ask_reset(driver, 2)
+        assert done.done and done.reason == ""
+        assert done.pose == pytest.approx(start, abs=1e-9)
+        t_reset = time.monotonic()
+        observer.wait_for(
+            lambda: any(s.stamp > t_reset for _, s in observer.states), 5, "a state after"
+        )
+        assert observer.last_state().pose == pytest.approx(start, abs=1e-9)
+        assert "pose reset to" in slave.output()
+        # A request that is not a Reset gets an error reply and is counted.
+        bad = list(driver.session.get(driver.keys.reset, payload=b"\xc1junk", timeout=5.0))
+        assert len(bad) == 1 and bad[0].err is not None
+        assert b"not_msgpack" in bad[0].err.payload.to_bytes()
+        infos = [r.ok for r in driver.session.get(driver.keys.info, timeout=5.0) if r.ok]
+        assert codec.decode_info(infos[0].payload.to_bytes()).rejects["reset_not_msgpack"] == 1
+    finally:
+        driver.close()
+        other.close()

@@ -25,7 +25,7 @@ import zenoh
 
 from common import codec
 from common.keys import Keys
-from common.messages import Info
+from common.messages import Info, Reset
 from tests.integration.conftest import ROOT, Proc, free_port
 
 pytestmark = pytest.mark.integration
@@ -339,6 +339,14 @@ def test_real_slave_daemon_works_through_secure_router(site: Site, tmp_path: Pat
             replies = [r.ok for r in observer.get(keys.info, timeout=3) if r.ok is not None]
             assert len(replies) == 1, "the real slave's info did not pass the ACL"
             assert codec.decode(Info, replies[0].payload.to_bytes()).robot == keys.robot
+            # Reset pose: a master may ask for it, an observer may not (no reply passes).
+            ask = codec.encode(Reset(seq=1, stamp=time.monotonic(), session="watcher"))
+            assert list(observer.get(keys.reset, payload=ask, timeout=3)) == []
+        with zenoh.open(client_config(site, "master")) as master:
+            ask = codec.encode(Reset(seq=1, stamp=time.monotonic(), session="op1"))
+            replies = [r.ok for r in master.get(keys.reset, payload=ask, timeout=3) if r.ok]
+            assert len(replies) == 1, "the master's reset did not pass the ACL"
+            assert codec.decode_reset_reply(replies[0].payload.to_bytes()).done
         slave.signal(signal.SIGTERM)
         assert slave.wait(timeout=5) == 0, slave.output()
     finally:

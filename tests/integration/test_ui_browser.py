@@ -364,6 +364,10 @@ def screenshot(page: Any, name: str) -> np.ndarray:
     import imageio.v3 as iio
 
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    # viser's own "Software WebGL rendering detected" toast covers the map's top left: true of
+    # the headless test browser, not of the UI, so it is hidden from the screenshots (a style
+    # rule, not a click on its close button: that click was sometimes lost on a busy page).
+    page.add_style_tag(content="#webgl-software-rendering { display: none !important; }")
     clip = {"x": 0, "y": 0, **VIEWPORT, "scale": 1.0}
     cdp = page.context.new_cdp_session(page)
     try:
@@ -534,6 +538,25 @@ def test_dragging_the_stylus_forward_drives_the_robot_forward_and_shows_the_wall
     finally:
         p.page.mouse.up()
     assert st.state().contacts == 0
+
+    # Reset pose: refused by the page while the deadman is on, done by the slave once it is off.
+    reset = p.page.get_by_role("button", name="Reset pose")
+    assert not reset.is_enabled()
+    click(p.page.get_by_role("checkbox", name="Deadman"))
+    wait_until(lambda: not st.control()["deadman_on"], "the deadman off in the master")
+    wait_stopped(st, "the robot at rest before the reset")
+    assert st.state().pose[1] > start[1] + 0.5
+    click(reset)
+    wait_until(lambda: st.control()["last_reset"] is not None, "the slave's answer to the reset")
+    assert st.control()["last_reset"]["done"], st.control()["last_reset"]
+    t_reset = st.control()["last_reset"]["t"]
+    st.observer.wait_for(lambda: bool(st.states_since(t_reset)), 5.0, "a state after the reset")
+    assert st.state().pose == pytest.approx(start, abs=1e-6)
+    p.page.get_by_text("The robot is back at its start pose.").wait_for(state="visible")
+    wait_until(
+        lambda: np.allclose(st.facts()["scene"]["robot"][:2], start[:2], atol=0.01),
+        "the robot drawn back at its start pose",
+    )
 
 
 def test_estop_stops_the_robot_within_200_ms_and_latches_until_reset(

@@ -14,9 +14,20 @@ from hypothesis import strategies as st
 
 from common import SCHEMA_VERSION, codec
 from common.errors import ProtocolError
-from common.messages import MESSAGE_TYPES, Cmd, Feedback, Info, Message, Scan, State, examples
+from common.messages import (
+    MESSAGE_TYPES,
+    Cmd,
+    Feedback,
+    Info,
+    Message,
+    Reset,
+    ResetReply,
+    Scan,
+    State,
+    examples,
+)
 
-CMD, FEEDBACK, STATE, SCAN, INFO = examples()
+CMD, FEEDBACK, STATE, SCAN, INFO, RESET, RESET_REPLY = examples()
 EXAMPLES: dict[type[Message], Message] = {type(m): m for m in examples()}
 
 
@@ -72,6 +83,8 @@ def test_named_decoders_match_the_generic_one() -> None:
         State: codec.decode_state,
         Scan: codec.decode_scan,
         Info: codec.decode_info,
+        Reset: codec.decode_reset,
+        ResetReply: codec.decode_reset_reply,
     }
     assert set(named) == set(MESSAGE_TYPES)
     for cls, decode in named.items():
@@ -182,6 +195,10 @@ CASES: list[tuple[str, type[Message], bytes, str]] = [
     ("empty session", Cmd, crafted(Cmd, session=""), "bad_value"),
     ("controller wildcard", State, crafted(State, controller="*"), "bad_value"),
     ("robot id with space", Info, crafted(Info, robot="p3 dx"), "bad_value"),
+    ("reset session wildcard", Reset, crafted(Reset, session="**"), "bad_value"),
+    ("reset done as int", ResetReply, crafted(ResetReply, done=1), "bad_type"),
+    ("reset pose nan", ResetReply, crafted(ResetReply, pose=[0.0, math.nan, 0.0]), "not_finite"),
+    ("reset reason too long", ResetReply, crafted(ResetReply, reason=LONG), "bad_length"),
 ]
 
 

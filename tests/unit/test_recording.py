@@ -28,7 +28,7 @@ from common.recording import (
     read_mcap,
 )
 
-CMD, FEEDBACK, STATE, SCAN, _INFO = examples()
+CMD, FEEDBACK, STATE, SCAN, *_ = examples()
 EXTRA_KEYS = ("E_master", "E_slave")
 
 Record = tuple[float, str, Any, dict[str, Any]]

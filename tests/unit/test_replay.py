@@ -83,7 +83,7 @@ def test_topic_filter_and_events(run: tuple[Path, list[Record]]) -> None:
 
 
 def test_invalid_recorded_messages_are_skipped(tmp_path: Path) -> None:
-    cmd, _, state, _, _ = examples()
+    cmd, _, state, *_ = examples()
     with Recorder(tmp_path, {}) as rec:
         rec.cmd(0.0, cmd)
         rec.state(0.01, dataclasses.replace(state, L=-1.0))  # codec refuses L <= 0

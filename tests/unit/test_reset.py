@@ -1,0 +1,90 @@
+"""Reset pose on the slave: who may, when, and the hand-off from Zenoh's threads to the loop."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from slave.reset import REST_V, REST_W, ResetDesk, refusal
+
+
+def test_the_controller_may_reset_a_robot_at_rest() -> None:
+    assert refusal("a", "a", False, 0.0, 0.0) == ""
+
+
+def test_anyone_may_reset_when_nobody_holds_control() -> None:
+    assert refusal("b", "", False, 0.0, 0.0) == ""
+
+
+def test_another_session_may_not() -> None:
+    assert "controlled by master session a" in refusal("b", "a", False, 0.0, 0.0)
+
+
+def test_not_while_driving_even_for_the_controller() -> None:
+    assert "release the deadman" in refusal("a", "a", True, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("v, w", [(2 * REST_V, 0.0), (-2 * REST_V, 0.0), (0.0, 2 * REST_W)])
+def test_not_while_still_moving(v: float, w: float) -> None:
+    assert "still moving" in refusal("a", "a", False, v, w)
+
+
+def test_the_loop_answers_a_request_asked_from_another_thread() -> None:
+    desk = ResetDesk()
+    asked: list[str] = []
+    answers: list[tuple[bool, str]] = []
+    t = threading.Thread(target=lambda: answers.append(desk.ask("s1", timeout=5.0)))
+    t.start()
+    while not desk._pending:  # the asking thread has queued its request
+        threading.Event().wait(0.001)
+
+    def handle(session: str) -> str:
+        asked.append(session)
+        return ""
+
+    desk.serve(handle)
+    t.join(timeout=5.0)
+    assert asked == ["s1"] and answers == [(True, "")]
+
+
+def test_a_refusal_travels_back_with_its_reason() -> None:
+    desk = ResetDesk()
+    answers: list[tuple[bool, str]] = []
+    t = threading.Thread(target=lambda: answers.append(desk.ask("s1", timeout=5.0)))
+    t.start()
+    while not desk._pending:
+        threading.Event().wait(0.001)
+    desk.serve(lambda session: "robot driving")
+    t.join(timeout=5.0)
+    assert answers == [(False, "robot driving")]
+
+
+def test_a_loop_that_does_not_serve_gives_a_timeout_and_forgets_the_request() -> None:
+    desk = ResetDesk()
+    done, reason = desk.ask("s1", timeout=0.01)
+    assert not done and "did not answer" in reason
+    served: list[str] = []
+
+    def handle(session: str) -> str:
+        served.append(session)
+        return ""
+
+    desk.serve(handle)
+    assert served == []  # a late loop must not reset for a request already answered
+
+
+def test_a_failing_reset_is_answered_and_does_not_raise_into_the_loop() -> None:
+    desk = ResetDesk()
+    answers: list[tuple[bool, str]] = []
+    t = threading.Thread(target=lambda: answers.append(desk.ask("s1", timeout=5.0)))
+    t.start()
+    while not desk._pending:
+        threading.Event().wait(0.001)
+
+    def boom(session: str) -> str:
+        raise RuntimeError("map gone")
+
+    desk.serve(boom)
+    t.join(timeout=5.0)
+    assert answers and not answers[0][0] and "map gone" in answers[0][1]
