@@ -99,10 +99,22 @@ def receive(port: Port, remote_in: float) -> Port:
     if port.remote is None or not math.isfinite(remote_in):
         return port
     if remote_in >= port.remote:
-        return port._replace(remote=remote_in)
+        return Port(
+            port.energy_in,
+            port.energy_out,
+            port.dissipated,
+            remote_in,
+            port.remote_base,
+            port.out_base,
+        )
     w = port.observed
-    return port._replace(
-        remote=remote_in, remote_base=remote_in, out_base=port.energy_out + min(w, 0.0)
+    return Port(
+        port.energy_in,
+        port.energy_out,
+        port.dissipated,
+        remote_in,
+        remote_in,
+        port.energy_out + min(w, 0.0),
     )
 
 
@@ -114,11 +126,25 @@ def book(port: Port, power_out: float, dt: float, dissipated: float = 0.0) -> Po
     e = power_out * dt
     if not (math.isfinite(e) and math.isfinite(dissipated)):
         return port  # a non-finite signal is not energy: the counters stay finite
+    # Port(...) and not port._replace(...): _replace is interpreted Python even when this
+    # module is compiled, and took 8 % of a lockstep run (py-spy, 2026-12-20).
     if e >= 0.0:
-        return port._replace(
-            energy_out=port.energy_out + e, dissipated=port.dissipated + dissipated
+        return Port(
+            port.energy_in,
+            port.energy_out + e,
+            port.dissipated + dissipated,
+            port.remote,
+            port.remote_base,
+            port.out_base,
         )
-    return port._replace(energy_in=port.energy_in - e, dissipated=port.dissipated + dissipated)
+    return Port(
+        port.energy_in - e,
+        port.energy_out,
+        port.dissipated + dissipated,
+        port.remote,
+        port.remote_base,
+        port.out_base,
+    )
 
 
 def damping(port: Port, power_out: float, norm2: float, dt: float, min_norm: float) -> float:

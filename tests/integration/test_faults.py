@@ -403,15 +403,20 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
     # deliver every command as its own sample (checked below).
     m = FakeMaster(endpoint, express=False)
     try:
-        m.engage()
+        # The deadman edge's "on" half is the flood itself: a pause between an engage and the
+        # flood longer than the slave's 100 ms command timeout stops the robot, which then
+        # waits for a new edge (a CI run saw v = 0 all through the flood that way).
+        m.send_for(0.3, False)
         s0 = obs.last_state()
         t0 = time.monotonic()
         n = 0
+        gap, last = 0.0, t0
         while time.monotonic() - t0 < 3.0:  # 10 kHz, paced by the clock
             due = int((time.monotonic() - t0) * 10_000)
             while n < due:
                 m.put(m.make(True, FORWARD))
                 n += 1
+            gap, last = max(gap, m.last_put - last), m.last_put
             time.sleep(0.0005)
         t_end = time.monotonic()
         rate = n / (t_end - t0)
@@ -451,7 +456,10 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         # command), as a CI run saw (v = 0 in the state at hand, the test's feedback callbacks
         # behind its state ones after the flood).
         flooded = [st for st in obs.states_since(t0 + 1.0) if st.stamp <= t_end]
-        assert flooded and max(st.speed[0] for st in flooded) > 0.2
+        modes = sorted({(st.mode, st.stop_reason) for st in flooded})
+        assert flooded and max(st.speed[0] for st in flooded) > 0.2, (
+            f"no drive in the flood: modes {modes}, longest pause between puts {gap:.3f} s"
+        )
     finally:
         m.close()
 
