@@ -13,8 +13,6 @@ import math
 from collections.abc import Sequence
 from typing import Final, NamedTuple
 
-from scipy.signal import find_peaks
-
 from common.messages import Feedback
 from master.core import MasterTick
 
@@ -106,5 +104,9 @@ def response(
     hold = [f for ti, f in zip(t, force, strict=True) if start <= ti <= hold_end]
     tail = [f for ti, f in zip(t, force, strict=True) if hold_end - late <= ti <= hold_end]
     tail = tail or hold[-1:]
+    # imported here: scipy.signal took 2.6 s of the 3.2 s `import common.lockstep` took
+    # (python -X importtime), i.e. of every `teleop run`'s start, for this one offline call
+    from scipy.signal import find_peaks
+
     bounces = len(find_peaks(hold, prominence=prominence)[0])
     return Response(max(hold), bounces, max(tail) - min(tail), max(tail))
