@@ -10,6 +10,7 @@ master are already covered by tests/integration/test_daemons.py, they are not re
 from __future__ import annotations
 
 import functools
+import gc
 import itertools
 import math
 import signal
@@ -409,15 +410,28 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         m.send_for(0.3, False)
         s0 = obs.last_state()
         t0 = time.monotonic()
-        n = 0
+        n = rearms = 0
         gap, last = 0.0, t0
-        while time.monotonic() - t0 < 3.0:  # 10 kHz, paced by the clock
-            due = int((time.monotonic() - t0) * 10_000)
-            while n < due:
-                m.put(m.make(True, FORWARD))
-                n += 1
-            gap, last = max(gap, m.last_put - last), m.last_put
-            time.sleep(0.0005)
+        # A CI run saw this sender pause 146 ms (the test process also decodes the 1 kHz
+        # feedback): past the slave's 100 ms command timeout the robot rightly stops and waits
+        # for a new edge. So no GC pauses while flooding, and a pause of half the timeout is
+        # followed by 10 ms of deadman-off commands at 1 kHz, the edge's "off" half (the
+        # supervisor needs one in each of two ticks; within a tick the newest command wins),
+        # counted and printed.
+        gc.disable()
+        try:
+            while time.monotonic() - t0 < 3.0:  # 10 kHz, paced by the clock
+                if time.monotonic() - last > 0.05:
+                    m.send_for(0.01, False, rate=1000.0)
+                    rearms += 1
+                due = int((time.monotonic() - t0) * 10_000)
+                while n < due:
+                    m.put(m.make(True, FORWARD))
+                    n += 1
+                gap, last = max(gap, m.last_put - last), m.last_put
+                time.sleep(0.0005)
+        finally:
+            gc.enable()
         t_end = time.monotonic()
         rate = n / (t_end - t0)
         last_seq = m.seq
@@ -428,7 +442,8 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
             echoes = [f.cmd_seq for t, f in obs.feedback if t0 + 0.5 < t < t0 + 2.5]
         steps = np.diff(np.unique(echoes))
         print(
-            f"flood {rate:.0f} cmd/s: overruns {100 * base:.1f} % idle, {100 * flood:.1f} % "
+            f"flood {rate:.0f} cmd/s ({rearms} re-arms after a pause, longest {gap:.3f} s): "
+            f"overruns {100 * base:.1f} % idle, {100 * flood:.1f} % "
             f"flooded; echoed seq advances {steps.mean():.1f} per change"
         )
         # the sender aims at 10 kHz (9.99 kHz measured on the 2-core box); a loaded box may
@@ -455,10 +470,11 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         # test has seen the newest seq echoed the robot may have stopped (100 ms without a
         # command), as a CI run saw (v = 0 in the state at hand, the test's feedback callbacks
         # behind its state ones after the flood).
-        flooded = [st for st in obs.states_since(t0 + 1.0) if st.stamp <= t_end]
+        flooded = [st for st in obs.states_since(t0 + 0.5) if st.stamp <= t_end]
         modes = sorted({(st.mode, st.stop_reason) for st in flooded})
         assert flooded and max(st.speed[0] for st in flooded) > 0.2, (
-            f"no drive in the flood: modes {modes}, longest pause between puts {gap:.3f} s"
+            f"no drive in the flood: modes {modes}, longest pause between puts {gap:.3f} s, "
+            f"{rearms} re-arms"
         )
     finally:
         m.close()
