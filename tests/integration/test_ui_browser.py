@@ -74,6 +74,8 @@ deadman press, before any freeze), so the test freezes the page for much longer 
 because a natural one had already released the deadman before it."""
 FREEZE_S = 8.0
 """How long the frozen-tab test hangs the page's main thread [s]."""
+DRIVE_ATTEMPTS = 3
+"""Drives :func:`drive_forward` may start when the page stalls past the heartbeat."""
 FREEZE_ATTEMPTS = 3
 """Drives the frozen-tab test may start before one is still armed when it freezes the page
 (a natural lapse before the freeze re-arms; three in a row fail the test)."""
@@ -407,29 +409,46 @@ def grab_stylus_forward(st: Stack, p: Page, forward_m: float) -> None:
 
 def drive_forward(st: Stack, p: Page, speed: float = 0.2) -> float:
     """Deadman on, stylus 30 mm forward and held, until the robot drives at ``speed`` [m/s]
-    along +Y; returns the time [s, monotonic] it started."""
-    arm_deadman(st, p)
-    t0 = time.monotonic()
-    grab_stylus_forward(st, p, 0.03)
-    wait_until(lambda: st.facts()["stylus"]["dragging"], "the master to see the stylus dragged")
-    try:
-        # any state since the drag began: near a wall the robot is that fast for only a
-        # couple of seconds, which a stalled page can make the checks above outlast
-        st.observer.wait_for(
-            lambda: any(s.speed[0] > speed for s in st.states_since(t0)),
-            TIMEOUT,
-            f"v > {speed} m/s since the drag began",
-        )
-    except AssertionError as exc:
-        s, facts = st.state(), st.facts()
-        screenshot(p.page, "drive_forward_failed")
-        raise AssertionError(
-            f"{exc}; slave: {s.mode} ({s.stop_reason}), v {s.speed[0]:.3f} m/s; "
-            f"master: {facts['master']}; stylus: {facts['stylus']}; control: "
-            f"{ {k: v for k, v in facts['control'].items() if k != 'events'} }; "
-            f"events: {facts['control']['events'][-8:]}"
-        ) from None
-    return t0
+    along +Y; returns the time [s, monotonic] it started.
+
+    A page stalled past the heartbeat on its own releases the deadman, as it must (a CI run:
+    page 1 of the E-stop test took 21 s to open its websocket, and page 0 then beat no
+    heartbeat for over 10 s). The drive then starts again, at most :data:`DRIVE_ATTEMPTS`
+    times; the frozen-tab test is the one about the heartbeat.
+    """
+    for attempt in range(1, DRIVE_ATTEMPTS + 1):
+        arm_deadman(st, p)
+        t0 = time.monotonic()
+        grab_stylus_forward(st, p, 0.03)
+        wait_until(lambda: st.facts()["stylus"]["dragging"], "the master to see the stylus dragged")
+
+        def drove(t0: float = t0) -> bool:
+            # any state since the drag began: near a wall the robot is that fast for only a
+            # couple of seconds, which a stalled page can make the checks above outlast
+            return any(s.speed[0] > speed for s in st.states_since(t0))
+
+        def lapsed(t0: float = t0) -> bool:
+            return (st.event_time("heartbeat_lapse", p.cid) or 0.0) > t0
+
+        try:
+            st.observer.wait_for(
+                lambda: drove() or lapsed(), TIMEOUT, f"v > {speed} m/s since the drag began"
+            )
+        except AssertionError as exc:
+            s, facts = st.state(), st.facts()
+            screenshot(p.page, "drive_forward_failed")
+            raise AssertionError(
+                f"{exc}; slave: {s.mode} ({s.stop_reason}), v {s.speed[0]:.3f} m/s; "
+                f"master: {facts['master']}; stylus: {facts['stylus']}; control: "
+                f"{ {k: v for k, v in facts['control'].items() if k != 'events'} }; "
+                f"events: {facts['control']['events'][-8:]}"
+            ) from None
+        if drove():
+            return t0
+        print(f"drive_forward: the page stalled past the heartbeat (attempt {attempt}); again")
+        p.page.mouse.up()
+        wait_until(lambda: not st.facts()["stylus"]["dragging"], "the stylus let go")
+    pytest.fail(f"{DRIVE_ATTEMPTS} heartbeat lapses in a row: {st.control()['events']}")
 
 
 def assert_brakes_within(st: Stack, t: float, within: float) -> None:
