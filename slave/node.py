@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import logging
 import math
 import threading
@@ -42,7 +43,7 @@ from slave.messages_out import (
 )
 from slave.reset import ResetDesk, refusal
 from slave.sim import Command, SimParams, SimRobot, Tick
-from slave.supervisor import SCAN_STALE, SafetyParams, Supervisor
+from slave.supervisor import SCAN_STALE, Decision, SafetyParams, Supervisor
 from slave.world import World
 
 log = logging.getLogger("slave")
@@ -98,8 +99,6 @@ class SlaveNode:
         """Where *Reset pose* puts the robot back (x [m], y [m], φ [rad])."""
         self.resets = ResetDesk()
         self.reset_rejects = RejectCounter("reset request")
-        self._decision_drives = False
-        self._speed = (0.0, 0.0)
         self.supervisor = Supervisor(config.safety)
         self.rejects = RejectCounter("cmd")
         self.zenoh_config = zenoh_config
@@ -170,15 +169,17 @@ class SlaveNode:
             )
             query.reply(self.keys.reset, codec.encode(reply))
 
-    def _reset(self, session: str) -> str:
-        """Loop thread: put the robot back at its start pose if ``session`` may; or say why not."""
-        v, w = self._speed
-        why = refusal(session, self.supervisor.controller, self._decision_drives, v, w)
+    def _reset(self, decision: Decision, session: str) -> str:
+        """Loop thread, before this tick's step under ``decision``: put the robot back at its
+        start pose if ``session`` may; or say why not."""
+        cmd = decision.cmd
+        driving = decision.drive and cmd is not None and cmd.enable
+        v, w = self.robot.state.speed(self.robot.model)
+        why = refusal(session, self.supervisor.controller, driving, v, w)
         if why:
             log.info("reset pose refused to master session %s: %s", session, why)
             return why
         self.robot.reset(self.start)
-        self._speed = (0.0, 0.0)
         log.info(
             "pose reset to (%.2f, %.2f, %.1f deg) by master session %s",
             *self.start[:2],
@@ -260,12 +261,9 @@ class SlaveNode:
                 sup.token(*self.tokens.popleft())
             self._drain_cmds(cmds, now)
             decision = sup.decide(now)
-            self._decision_drives = (
-                decision.drive and decision.cmd is not None and decision.cmd.enable
-            )
-            self.resets.serve(self._reset)
+            if self.resets.pending:  # an attribute read a tick; the rest only on a request
+                self.resets.serve(functools.partial(self._reset, decision))
             tick = self.robot.step(command_for(decision))
-            self._speed = tick.speed
             self._update_mode(decision.drive, decision.stop_reason, tick)
             if tick.new_scan:
                 sup.scan(now)

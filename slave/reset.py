@@ -59,6 +59,12 @@ class ResetDesk:
         self._lock = threading.Lock()
         self._pending: list[_Request] = []
 
+    @property
+    def pending(self) -> bool:
+        """Whether a request waits for the loop (an unlocked read: one missed now is served
+        at the next tick)."""
+        return bool(self._pending)
+
     def ask(self, session: str, timeout: float = WAIT_S) -> tuple[bool, str]:
         """(done, reason) for a reset asked by ``session``; blocks until the loop answered
         (callback thread), at most ``timeout`` [s]."""
@@ -76,7 +82,7 @@ class ResetDesk:
     def serve(self, handle: Callable[[str], str]) -> None:
         """Loop thread, once per tick: ``handle(session)`` each pending request; it resets
         the robot and returns "" or returns why not."""
-        if not self._pending:  # unlocked peek: a request missed now is served next tick
+        if not self.pending:
             return
         with self._lock:
             pending, self._pending = self._pending, []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import pytest
 
@@ -30,61 +31,43 @@ def test_not_while_still_moving(v: float, w: float) -> None:
     assert "still moving" in refusal("a", "a", False, v, w)
 
 
-def test_the_loop_answers_a_request_asked_from_another_thread() -> None:
+def ask_and_serve(handle: Callable[[str], str]) -> list[tuple[bool, str]]:
+    """Ask as Zenoh's thread does, serve with ``handle`` as the loop does; the answers."""
     desk = ResetDesk()
-    asked: list[str] = []
     answers: list[tuple[bool, str]] = []
     t = threading.Thread(target=lambda: answers.append(desk.ask("s1", timeout=5.0)))
     t.start()
-    while not desk._pending:  # the asking thread has queued its request
+    while not desk.pending:  # the asking thread has queued its request
         threading.Event().wait(0.001)
+    desk.serve(handle)
+    t.join(timeout=5.0)
+    return answers
+
+
+def test_the_loop_answers_a_request_asked_from_another_thread() -> None:
+    asked: list[str] = []
 
     def handle(session: str) -> str:
         asked.append(session)
         return ""
 
-    desk.serve(handle)
-    t.join(timeout=5.0)
-    assert asked == ["s1"] and answers == [(True, "")]
+    assert ask_and_serve(handle) == [(True, "")] and asked == ["s1"]
 
 
 def test_a_refusal_travels_back_with_its_reason() -> None:
-    desk = ResetDesk()
-    answers: list[tuple[bool, str]] = []
-    t = threading.Thread(target=lambda: answers.append(desk.ask("s1", timeout=5.0)))
-    t.start()
-    while not desk._pending:
-        threading.Event().wait(0.001)
-    desk.serve(lambda session: "robot driving")
-    t.join(timeout=5.0)
-    assert answers == [(False, "robot driving")]
+    assert ask_and_serve(lambda session: "robot driving") == [(False, "robot driving")]
 
 
 def test_a_loop_that_does_not_serve_gives_a_timeout_and_forgets_the_request() -> None:
     desk = ResetDesk()
     done, reason = desk.ask("s1", timeout=0.01)
     assert not done and "did not answer" in reason
-    served: list[str] = []
-
-    def handle(session: str) -> str:
-        served.append(session)
-        return ""
-
-    desk.serve(handle)
-    assert served == []  # a late loop must not reset for a request already answered
+    assert not desk.pending  # a late loop must not reset for a request already answered
 
 
 def test_a_failing_reset_is_answered_and_does_not_raise_into_the_loop() -> None:
-    desk = ResetDesk()
-    answers: list[tuple[bool, str]] = []
-    t = threading.Thread(target=lambda: answers.append(desk.ask("s1", timeout=5.0)))
-    t.start()
-    while not desk._pending:
-        threading.Event().wait(0.001)
-
     def boom(session: str) -> str:
         raise RuntimeError("map gone")
 
-    desk.serve(boom)
-    t.join(timeout=5.0)
+    answers = ask_and_serve(boom)
     assert answers and not answers[0][0] and "map gone" in answers[0][1]
