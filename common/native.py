@@ -29,9 +29,11 @@ from typing import Final
 MODULES: Final = (
     "common.delay_shim",
     "common.lockstep",
+    "common.messages",
     "common.passivity",
     "common.passivity_log",
     "master.core",
+    "master.device",
     "master.force_render",
     "master.goal_operator",
     "master.mapping",
@@ -55,8 +57,15 @@ MODULES: Final = (
 )
 """Modules compiled by ``make native`` (each imported by the lockstep runner or a daemon's tick).
 
-Not here: modules that introspect their own classes at run time (``common.messages``: the
-recorder derives JSON schemas from its dataclass annotations) and everything off the tick.
+Not here: everything off the tick. (``common.messages`` is here since 2026-12-20: the recorder
+reads the field docs of its JSON schemas from the ``.py`` beside the extension.)
+
+FAST_INIT: a frozen dataclass built every tick (the messages, :class:`master.device.DeviceSample`,
+:class:`slave.dynamics.PlantState`, ...) writes its ``__init__`` out with
+``object.__setattr__``. The one ``dataclasses`` generates is interpreted Python even in a
+compiled module (1-4 µs a call on the project's VM); written out, mypyc compiles it to direct
+stores (about 50 ns), and it still works interpreted. ``tests/unit/test_fast_init.py`` checks
+each written-out ``__init__`` against its fields.
 
 mypyc compiles ``functools.cached_property`` as a plain property that re-runs on every access
 (python/mypy PR 21611); ``slave.world`` used one and got a new pymunk space per access, so

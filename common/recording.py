@@ -17,11 +17,11 @@ from __future__ import annotations
 import ast
 import csv
 import dataclasses
-import inspect
 import itertools
 import json
 import logging
 import math
+import sys
 import typing
 from collections import Counter
 from collections.abc import Iterator, Mapping, Sequence
@@ -36,6 +36,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 import common
+from common import native
 from common.errors import TeleopError
 from common.messages import MESSAGE_TYPES, Cmd, Feedback, Message, Scan, State, Vec2
 
@@ -88,15 +89,38 @@ def _json_type(tp: Any) -> dict[str, Any]:
     raise TypeError(f"no JSON schema for field type {tp!r}")
 
 
+def _class_source(cls: type) -> ast.ClassDef:
+    """The class statement of ``cls``, parsed from the ``.py`` source of its module.
+
+    The source lies beside the module's extension when ``make native`` compiled it, where
+    ``inspect.getsource`` finds nothing and the compiled class's ``__annotations__`` have lost
+    their item types (``tuple[float, float]`` reads as ``type``).
+    """
+    path = native.source(cls.__module__)
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise RecordingError(f"{path}: cannot read the source of {cls.__name__}: {exc}") from exc
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef) and node.name == cls.__name__:
+            return node
+    raise RecordingError(f"{path}: no class {cls.__name__} in the source")
+
+
+def _field_hints(cls: type) -> dict[str, Any]:
+    """Field name → type of a dataclass, evaluated from its source annotations."""
+    namespace = vars(sys.modules[cls.__module__])
+    return {
+        stmt.target.id: eval(ast.unparse(stmt.annotation), namespace)
+        for stmt in _class_source(cls).body
+        if isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)
+    }
+
+
 def _field_docs(cls: type) -> dict[str, str]:
     """The docstrings under the dataclass fields of ``cls`` (they carry the units)."""
-    try:
-        body = ast.parse(inspect.getsource(cls)).body[0]
-    except (OSError, TypeError):  # source not shipped: schemas without descriptions
-        return {}
     docs: dict[str, str] = {}
-    stmts = body.body if isinstance(body, ast.ClassDef) else []
-    for field, doc in itertools.pairwise(stmts):
+    for field, doc in itertools.pairwise(_class_source(cls).body):
         if (
             isinstance(field, ast.AnnAssign)
             and isinstance(field.target, ast.Name)
@@ -113,7 +137,7 @@ def message_schema(cls: type[Message]) -> dict[str, Any]:
 
     The State schema also declares the recorder's optional ``device_force`` and ``extra``.
     """
-    hints = typing.get_type_hints(cls)
+    hints = _field_hints(cls)
     docs = _field_docs(cls)
     props = {}
     for f in dataclasses.fields(cls):
@@ -134,7 +158,7 @@ def message_schema(cls: type[Message]) -> dict[str, Any]:
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": cls.__name__,
-        "description": (cls.__doc__ or "").strip(),
+        "description": (ast.get_docstring(_class_source(cls), clean=False) or "").strip(),
         "type": "object",
         "properties": props,
         "required": required,

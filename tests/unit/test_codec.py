@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common import SCHEMA_VERSION, codec
+from common import SCHEMA_VERSION, codec, native
 from common.errors import ProtocolError
 from common.messages import (
     MESSAGE_TYPES,
@@ -255,7 +255,10 @@ def test_encode_validate_catches_bad_outgoing_messages() -> None:
 
 
 def test_encode_refuses_unpackable_and_oversized_messages() -> None:
-    weird = dataclasses.replace(CMD, vel=(object(), 0.0))  # type: ignore[arg-type]
+    # A dict's items are not type-checked at construction even where the message class is
+    # compiled (mypyc checks that ``rejects`` is a dict; a tuple field holding an object() is
+    # refused by the compiled class itself, see test_compiled_messages_refuse_wrong_types).
+    weird = dataclasses.replace(STATE, rejects={"odd": object()})  # type: ignore[dict-item]
     with pytest.raises(ProtocolError, match="bad_type"):
         codec.encode(weird)
     huge = dataclasses.replace(STATE, rejects={f"reason_{i}": i for i in range(400)})
@@ -386,3 +389,17 @@ def test_valid_messages_with_one_field_replaced_raise_only_protocol_errors(
         assert exc.reason in codec.REASONS
     else:
         codec.check(msg)  # whatever is accepted is valid by the encoder's rules too
+
+
+def test_compiled_messages_refuse_wrong_types() -> None:
+    """Compiled (``make native``), a message class checks its fields' types as it is built;
+    interpreted, it does not and :func:`codec.encode` is the check."""
+    if "common.messages" not in native.compiled():
+        weird = dataclasses.replace(CMD, vel=(object(), 0.0))  # type: ignore[arg-type]
+        with pytest.raises(ProtocolError, match="bad_type"):
+            codec.encode(weird)
+        return
+    with pytest.raises(TypeError, match="expected"):
+        dataclasses.replace(CMD, vel=(object(), 0.0))  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="expected"):
+        dataclasses.replace(CMD, seq="1")  # type: ignore[arg-type]

@@ -1,0 +1,132 @@
+"""Instructions per control tick of the lockstep runner, counted by valgrind (box-independent).
+
+Usage: python -m bench.bench_instructions [--scenario NAME] [--seconds S]
+
+The real-time factor of ``bench.bench_scenarios`` moves 2-5x from one day to another on the
+same kind of VM (its reference loop shows it), which drowns a 10 % change. Instructions do not
+move: ``valgrind --tool=callgrind`` counts the instructions the process retires, the same count
+for the same binary and inputs whatever else the machine does. This runs the scenario in
+lockstep twice under callgrind, for 1 s and for 1 + S simulated seconds (both at once, one per
+core), and prints the difference divided by the extra control ticks: start-up (imports, map,
+route plan) cancels out. It also prints what that count means in time at the rate this box
+retires instructions right now (the same ticks timed natively), so a reader can see which
+share of a tick is the count and which the box.
+
+Takes 3-4 minutes on the 2-core VM (callgrind runs code ~50x slower). Needs valgrind (Debian
+package ``valgrind``; not needed by the tests, so ``make system-deps`` does not install it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import common.lockstep as lockstep
+from common import native
+from common.scenario import load_scenario
+
+BASE_S = 1.0
+"""Simulated seconds of the short run, whose count is subtracted (start-up and the first tick)."""
+DT = 1e-3
+"""Control period of the shipped scenarios [s]."""
+COLLECTED = re.compile(r"Collected\s*:\s*(\d+)")
+
+
+def child(name: str, seconds: float) -> None:
+    """Run ``name`` in lockstep for ``seconds`` simulated (the measured process)."""
+    sc = load_scenario(name).with_duration(seconds)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        outcome = lockstep.run_lockstep(sc, tmp)
+        wall = time.perf_counter() - t0
+    print(f"ticks {round(outcome.sim_time / DT)} wall {wall:.6f}")
+
+
+def counted(name: str, seconds: float, out_dir: Path) -> subprocess.Popen[str]:
+    """Start ``child(name, seconds)`` under callgrind; its count is on its stderr."""
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    cmd = [
+        "valgrind",
+        "--tool=callgrind",
+        f"--callgrind-out-file={out_dir / f'callgrind.{seconds:g}.out'}",
+        sys.executable,
+        "-m",
+        "bench.bench_instructions",
+        "--child",
+        name,
+        "--seconds",
+        repr(seconds),
+    ]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def collected(proc: subprocess.Popen[str], what: str) -> tuple[int, int]:
+    """(instructions, ticks) of a finished :func:`counted` run; exits with its stderr if not."""
+    out, err = proc.communicate()
+    match = COLLECTED.search(err)
+    ticks = re.search(r"ticks (\d+)", out)
+    if proc.returncode != 0 or match is None or ticks is None:
+        sys.exit(
+            f"bench_instructions: the {what} run failed (exit {proc.returncode}):\n{err[-3000:]}"
+        )
+    return int(match.group(1)), int(ticks.group(1))
+
+
+def native_us_per_tick(name: str, seconds: float) -> float:
+    """Wall-clock µs per tick of the same extra ticks, run natively now (the box's speed)."""
+    walls = []
+    for s in (BASE_S, BASE_S + seconds):
+        sc = load_scenario(name).with_duration(s)
+        with tempfile.TemporaryDirectory() as tmp:
+            walls.append(lockstep.run_lockstep(sc, tmp).wall_time)
+    return (walls[1] - walls[0]) / (seconds / DT) * 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="amroffice-tour", help="shipped scenario name")
+    parser.add_argument(
+        "--seconds", type=float, default=2.0, help="simulated seconds counted (after the first)"
+    )
+    parser.add_argument("--child", metavar="NAME", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        child(args.child, args.seconds)
+        return
+    if not args.seconds > 0.0:
+        parser.error(f"--seconds {args.seconds!r} must be > 0")
+    if shutil.which("valgrind") is None:
+        sys.exit("bench_instructions: valgrind not found (apt-get install valgrind)")
+    compiled = native.compiled()
+    print(
+        f"lockstep instructions per control tick, {args.scenario}, simulated "
+        f"{BASE_S:g}..{BASE_S + args.seconds:g} s, {len(compiled)} of {len(native.MODULES)} "
+        f"per-tick modules compiled with mypyc (valgrind --tool=callgrind)"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        short = counted(args.scenario, BASE_S, Path(tmp))
+        long = counted(args.scenario, BASE_S + args.seconds, Path(tmp))
+        ir_short, ticks_short = collected(short, f"{BASE_S:g} s")
+        ir_long, ticks_long = collected(long, f"{BASE_S + args.seconds:g} s")
+        took = time.perf_counter() - t0
+    per_tick = (ir_long - ir_short) / (ticks_long - ticks_short)
+    print(f"  {ir_short:,} and {ir_long:,} instructions ({took:.0f} s under callgrind)")
+    print(f"  {per_tick:,.0f} instructions per 1 ms control tick")
+    us = native_us_per_tick(args.scenario, args.seconds)
+    rate = per_tick / us
+    print(
+        f"  natively now: {us:.0f} us per tick, i.e. this box retires {rate:,.0f} instructions "
+        f"per us; 20x real time (50 us a tick) needs {50.0 * rate:,.0f} per tick at that rate"
+    )
+
+
+if __name__ == "__main__":
+    main()
