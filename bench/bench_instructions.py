@@ -9,7 +9,7 @@ for the same binary and inputs whatever else the machine does. This runs the sce
 lockstep twice under callgrind, for 1 s and for 1 + S simulated seconds (both at once, one per
 core), and prints the difference divided by the extra control ticks: start-up (imports, map,
 route plan) cancels out. It also prints what that count means in time at the rate this box
-retires instructions right now (the same ticks timed natively), so a reader can see which
+retires instructions right now (the same run timed natively), so a reader can see which
 share of a tick is the count and which the box.
 
 Takes 3-4 minutes on the 2-core VM (callgrind runs code ~50x slower). Needs valgrind (Debian
@@ -80,13 +80,18 @@ def collected(proc: subprocess.Popen[str], what: str) -> tuple[int, int]:
 
 
 def native_us_per_tick(name: str, seconds: float) -> float:
-    """Wall-clock µs per tick of the same extra ticks, run natively now (the box's speed)."""
-    walls = []
-    for s in (BASE_S, BASE_S + seconds):
-        sc = load_scenario(name).with_duration(s)
+    """Wall-clock µs per tick of the same run, natively now (best of 2; the box's speed).
+
+    :attr:`~common.lockstep.Outcome.wall_time` is the loop's own time (no imports, no map
+    loading or route planning), so no short run needs subtracting here.
+    """
+    sc = load_scenario(name).with_duration(BASE_S + seconds)
+    best = float("inf")
+    for _ in range(2):
         with tempfile.TemporaryDirectory() as tmp:
-            walls.append(lockstep.run_lockstep(sc, tmp).wall_time)
-    return (walls[1] - walls[0]) / (seconds / DT) * 1e6
+            outcome = lockstep.run_lockstep(sc, tmp)
+        best = min(best, outcome.wall_time / (outcome.sim_time / DT) * 1e6)
+    return best
 
 
 def main() -> None:

@@ -36,7 +36,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
 
 from common.config import param, validate
 
@@ -59,7 +58,8 @@ class PassivityParams:
         validate(self, "passivity.")
 
 
-class Port(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class Port:
     """Energy counters of one port [J]; see the module docstring."""
 
     energy_in: float = 0.0
@@ -74,6 +74,23 @@ class Port(NamedTuple):
     """Two-port: remote counter at the last re-baseline (a peer restart) [J]."""
     out_base: float = 0.0
     """Two-port: own ``energy_out`` at the last re-baseline [J]."""
+
+    def __init__(
+        self,
+        energy_in: float = 0.0,
+        energy_out: float = 0.0,
+        dissipated: float = 0.0,
+        remote: float | None = None,
+        remote_base: float = 0.0,
+        out_base: float = 0.0,
+    ) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "energy_in", energy_in)
+        object.__setattr__(self, "energy_out", energy_out)
+        object.__setattr__(self, "dissipated", dissipated)
+        object.__setattr__(self, "remote", remote)
+        object.__setattr__(self, "remote_base", remote_base)
+        object.__setattr__(self, "out_base", out_base)
 
     @property
     def observed(self) -> float:
@@ -192,7 +209,8 @@ def max_gain(force: Sequence[float], along: Sequence[float], limit: float) -> fl
     return max(0.0, (fa + math.sqrt(fa * fa - a2 * c)) / a2)
 
 
-class Impedance(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class Impedance:
     """Result of :func:`impedance_step` (effort out, flow in)."""
 
     effort: tuple[float, ...]
@@ -200,6 +218,12 @@ class Impedance(NamedTuple):
     coef: float
     """Damping α added [N·s/m] (0: none)."""
     port: Port
+
+    def __init__(self, effort: tuple[float, ...], coef: float, port: Port) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "effort", effort)
+        object.__setattr__(self, "coef", coef)
+        object.__setattr__(self, "port", port)
 
 
 def impedance_step(
@@ -226,7 +250,8 @@ def impedance_step(
     return Impedance(out, alpha, book(port, p_out - alpha * n2, dt, dt * alpha * n2))
 
 
-class Admittance(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class Admittance:
     """Result of :func:`admittance_step` (flow out, effort in)."""
 
     flow: tuple[float, ...]
@@ -234,6 +259,12 @@ class Admittance(NamedTuple):
     coef: float
     """Damping β added [m/(N·s)] (0: none)."""
     port: Port
+
+    def __init__(self, flow: tuple[float, ...], coef: float, port: Port) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "flow", flow)
+        object.__setattr__(self, "coef", coef)
+        object.__setattr__(self, "port", port)
 
 
 def admittance_step(

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
 
 from common import passivity as pv
 from common.config import param, validate
@@ -66,7 +65,8 @@ class MasterParams:
         )
 
 
-class MasterTick(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class MasterTick:
     sample: DeviceSample
     command: MappedCommand
     """what goes on the wire (enable already gated by the engage rule)"""
@@ -78,8 +78,26 @@ class MasterTick(NamedTuple):
     passivity: MasterPassivity | None = None
     """observers and controllers of this tick"""
 
+    def __init__(
+        self,
+        sample: DeviceSample,
+        command: MappedCommand,
+        engaged: bool,
+        device_force: Vec3,
+        energy_in: float = 0.0,
+        passivity: MasterPassivity | None = None,
+    ) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "sample", sample)
+        object.__setattr__(self, "command", command)
+        object.__setattr__(self, "engaged", engaged)
+        object.__setattr__(self, "device_force", device_force)
+        object.__setattr__(self, "energy_in", energy_in)
+        object.__setattr__(self, "passivity", passivity)
 
-class MasterPassivity(NamedTuple):
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class MasterPassivity:
     """The master's passivity observers after a tick (J, and the damping added)."""
 
     channel: float
@@ -94,6 +112,23 @@ class MasterPassivity(NamedTuple):
     """α added to the device force this tick [N·s/m, device]"""
     device_dissipated: float
     """energy the device controller has dissipated [J]"""
+
+    def __init__(
+        self,
+        channel: float,
+        channel_damping: float,
+        channel_dissipated: float,
+        device: float,
+        device_damping: float,
+        device_dissipated: float,
+    ) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "channel", channel)
+        object.__setattr__(self, "channel_damping", channel_damping)
+        object.__setattr__(self, "channel_dissipated", channel_dissipated)
+        object.__setattr__(self, "device", device)
+        object.__setattr__(self, "device_damping", device_damping)
+        object.__setattr__(self, "device_dissipated", device_dissipated)
 
 
 class MasterCore:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
 
 from common.config import param, validate
 from slave.dynamics import DriveModel, PlantState
@@ -47,7 +46,8 @@ class ControlParams:
         validate(self, "control.")
 
 
-class Lookahead(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class Lookahead:
     """Look-ahead distance and its time derivatives."""
 
     L: float
@@ -57,8 +57,15 @@ class Lookahead(NamedTuple):
     L_ddot: float = 0.0
     """d²L/dt² [m/s²]"""
 
+    def __init__(self, L: float, L_dot: float = 0.0, L_ddot: float = 0.0) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "L", L)
+        object.__setattr__(self, "L_dot", L_dot)
+        object.__setattr__(self, "L_ddot", L_ddot)
 
-class Reference(NamedTuple):
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Reference:
     """Hand target ŷ and its derivatives (world frame)."""
 
     pos: Vec2
@@ -68,8 +75,15 @@ class Reference(NamedTuple):
     acc: Vec2 = (0.0, 0.0)
     """ŷ̈ [m/s²]"""
 
+    def __init__(self, pos: Vec2, vel: Vec2 = (0.0, 0.0), acc: Vec2 = (0.0, 0.0)) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "pos", pos)
+        object.__setattr__(self, "vel", vel)
+        object.__setattr__(self, "acc", acc)
 
-class ControlOutput(NamedTuple):
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ControlOutput:
     """What one control tick computed."""
 
     tau: Vec2
@@ -86,6 +100,25 @@ class ControlOutput(NamedTuple):
     """commanded output acceleration [m/s²]"""
     limited: bool
     """True when an actuator limit changed μ"""
+
+    def __init__(
+        self,
+        tau: Vec2,
+        mu: Vec2,
+        mu_raw: Vec2,
+        y: Vec2,
+        y_dot: Vec2,
+        u: Vec2,
+        limited: bool,
+    ) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "tau", tau)
+        object.__setattr__(self, "mu", mu)
+        object.__setattr__(self, "mu_raw", mu_raw)
+        object.__setattr__(self, "y", y)
+        object.__setattr__(self, "y_dot", y_dot)
+        object.__setattr__(self, "u", u)
+        object.__setattr__(self, "limited", limited)
 
 
 def decoupling_matrix(phi: float, L: float, model: DriveModel) -> Mat2:
@@ -176,8 +209,8 @@ def control(
     ``model`` is the controller's belief of the plant (it may differ from the true plant).
     Raises ValueError if L ≤ 0 or any input is NaN or infinite.
     """
-    L, Ld, Ldd = look
-    (tx, ty), (tvx, tvy), (tax, tay) = ref
+    L, Ld, Ldd = look.L, look.L_dot, look.L_ddot
+    (tx, ty), (tvx, tvy), (tax, tay) = ref.pos, ref.vel, ref.acc
     fx, fy = force
     wr, wl = state.omega_r, state.omega_l
     # One isfinite over the sum catches any NaN or ±inf (inf − inf is NaN too); the

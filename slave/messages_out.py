@@ -8,7 +8,7 @@ and the clock.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import dataclasses
 
 from common.messages import Cmd, Feedback, Scan, State
 from slave.sim import Command, SimRobot, Tick
@@ -28,11 +28,17 @@ def command_for(decision: Decision) -> Command:
     return Command(False, c.L if c is not None else 0.3, energy_in=c.energy_in if c else 0.0)
 
 
-class Mode(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class Mode:
     mode: str
     """one of :data:`common.messages.MODES` (never ``estop`` here)"""
     reason: str
     """why the robot is not driving ("" while it drives)"""
+
+    def __init__(self, mode: str, reason: str) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "mode", mode)
+        object.__setattr__(self, "reason", reason)
 
 
 def mode_after(drive: bool, reason: str, tick: Tick) -> Mode:

@@ -20,7 +20,6 @@ already-decoded commands in arrival order. Rules (issue "daemons", design §1):
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
 
 from common.config import param, validate
 from common.messages import Cmd
@@ -44,7 +43,8 @@ class SafetyParams:
         validate(self, "safety.")
 
 
-class Decision(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class Decision:
     drive: bool
     """True: apply the command; False: brake to a stop."""
     cmd: Cmd | None
@@ -53,6 +53,13 @@ class Decision(NamedTuple):
     """why the robot is not driving ("" while driving)"""
     controller: str
     """session holding control ("" if none)"""
+
+    def __init__(self, drive: bool, cmd: Cmd | None, stop_reason: str, controller: str) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "drive", drive)
+        object.__setattr__(self, "cmd", cmd)
+        object.__setattr__(self, "stop_reason", stop_reason)
+        object.__setattr__(self, "controller", controller)
 
 
 class Supervisor:

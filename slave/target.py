@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
 
 from common.config import param, validate
 from slave.control import Reference
@@ -29,12 +28,18 @@ class TargetParams:
         validate(self, "target.")
 
 
-class TargetState(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class TargetState:
     """ŷ with the derivatives it really has after the leash (world frame)."""
 
     ref: Reference
     taut: bool
     """True when the leash held ŷ back on the last step"""
+
+    def __init__(self, ref: Reference, taut: bool) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "ref", ref)
+        object.__setattr__(self, "taut", taut)
 
 
 def _project(vec: Vec2, axis: Vec2) -> Vec2:

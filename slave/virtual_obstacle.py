@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
 
 from common.config import param, validate
 from slave.potential import RepulsiveParams, repulsive_force_moving
@@ -63,7 +62,8 @@ class VirtualObstacleParams:
             )
 
 
-class VirtualObstacleState(NamedTuple):
+@dataclasses.dataclass(frozen=True, slots=True)
+class VirtualObstacleState:
     """Lock state (world frame)."""
 
     lock: Vec2
@@ -71,8 +71,14 @@ class VirtualObstacleState(NamedTuple):
     engaged: bool
     """True while the lock is held"""
 
+    def __init__(self, lock: Vec2, engaged: bool) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "lock", lock)
+        object.__setattr__(self, "engaged", engaged)
 
-class VirtualObstacleOutput(NamedTuple):
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class VirtualObstacleOutput:
     state: VirtualObstacleState
     position: Vec2
     """P_v [m], world frame"""
@@ -80,6 +86,19 @@ class VirtualObstacleOutput(NamedTuple):
     """w ∈ (0, 1): 1 follows (command forward), 0 locked (command backward)"""
     force: Vec2
     """F_v [N], world frame, to be applied at y"""
+
+    def __init__(
+        self,
+        state: VirtualObstacleState,
+        position: Vec2,
+        weight: float,
+        force: Vec2,
+    ) -> None:
+        # Written out (common/native.py, FAST_INIT).
+        object.__setattr__(self, "state", state)
+        object.__setattr__(self, "position", position)
+        object.__setattr__(self, "weight", weight)
+        object.__setattr__(self, "force", force)
 
 
 def forwardness(vel: Vec2, phi: float, params: VirtualObstacleParams) -> float:

@@ -6,6 +6,7 @@ Both build their messages with the daemons' own builders (``master/messages_out.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import threading
 import time
@@ -231,7 +232,9 @@ def _base_tick() -> Tick:
 
 def feedback_tick(force: tuple[float, float]) -> Tick:
     """A real slave Tick (so new fields keep their defaults) carrying ``force`` as F_o."""
-    return _base_tick()._replace(force_obstacles=force, force_virtual=(0.0, 0.0), enabled=True)
+    return dataclasses.replace(
+        _base_tick(), force_obstacles=force, force_virtual=(0.0, 0.0), enabled=True
+    )
 
 
 class FakeSlave:

@@ -12,6 +12,7 @@ import ast
 import copy
 import dataclasses
 import sys
+import types
 import typing
 from typing import Any
 
@@ -19,11 +20,25 @@ import pytest
 
 from common import native
 from common.messages import Cmd, Feedback, Scan, State
+from common.passivity import Admittance, Impedance, Port
+from master.core import MasterPassivity, MasterTick
 from master.device import DeviceSample
 from master.mapping import MappedCommand
+from slave.control import ControlOutput, Lookahead, Reference
 from slave.dynamics import PlantState
+from slave.messages_out import Mode
+from slave.sim import Command, Tick
+from slave.supervisor import Decision
+from slave.target import TargetState
+from slave.virtual_obstacle import VirtualObstacleOutput, VirtualObstacleState
 
-FAST_INIT = (PlantState, MappedCommand, DeviceSample, Cmd, Feedback, State, Scan)
+FAST_INIT = (
+    PlantState, MappedCommand, DeviceSample, Cmd, Feedback, State, Scan,
+    Port, Impedance, Admittance, MasterTick, MasterPassivity, Lookahead, Reference,
+    ControlOutput, Mode, Command, Tick, Decision, TargetState, VirtualObstacleState,
+    VirtualObstacleOutput,
+)  # fmt: skip
+"""Every class whose ``__init__`` is written out (all built on every tick)."""
 
 
 def reference(cls: type) -> type:
@@ -53,6 +68,12 @@ def value(tp: Any, i: int) -> Any:
     if tp is str:
         return f"s{i}"
     origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (types.UnionType, typing.Union):
+        return value(next(a for a in args if a is not type(None)), i)
+    if dataclasses.is_dataclass(tp):
+        assert isinstance(tp, type)
+        a, kw = arguments(reference(tp) if tp in FAST_INIT else tp, with_defaults=True)
+        return tp(*a, **kw)
     if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
         return tuple(value(args[0], i * 10 + k) for k in range(3))
     if origin is tuple:

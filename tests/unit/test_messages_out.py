@@ -10,7 +10,7 @@ from master.mapping import MappedCommand
 from master.messages_out import cmd_msg, rtt_ms
 from slave.mapfile import load_map, shipped_maps
 from slave.messages_out import command_for, feedback_msg, mode_after, scan_msg, state_msg
-from slave.sim import SimParams, SimRobot
+from slave.sim import Command, SimParams, SimRobot
 from slave.supervisor import Decision
 from slave.world import World
 
@@ -22,7 +22,7 @@ CMD = Cmd(
 
 def test_command_for_drives_only_when_decided() -> None:
     drive = command_for(Decision(True, CMD, "", "abc"))
-    assert tuple(drive) == (True, 0.4, (0.2, 0.1), (0.0, 0.0), 0.5)
+    assert drive == Command(True, 0.4, (0.2, 0.1), (0.0, 0.0), 0.5)
     brake = command_for(Decision(False, CMD, "deadman", "abc"))
     assert not brake.enable and brake.L == 0.4 and brake.vel == (0.0, 0.0)
     assert brake.energy_in == 0.5  # the counter as received, also while braking

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 
 import pytest
@@ -80,7 +81,7 @@ def test_disabled_controller_only_observes() -> None:
 
 
 def test_receive_uses_the_counter_as_received_and_rebaselines_on_a_restart() -> None:
-    port = pv.receive(TWO_PORT, 0.5)._replace(energy_out=0.7)
+    port = dataclasses.replace(pv.receive(TWO_PORT, 0.5), energy_out=0.7)
     assert port.observed == pytest.approx(-0.2)
     later = pv.receive(port, 0.9)
     assert later.observed == pytest.approx(0.2)
@@ -131,7 +132,8 @@ def run_channel(delay_ticks: int, params: PassivityParams, seconds: float = 4.0)
         up.append((v_m, master.energy_in))
         v_s, e_in_m = up.popleft()
         slave = pv.receive(slave, e_in_m)
-        (v_c,), _, slave = pv.admittance_step(slave, (force_s,), (v_s,), dt, params)
+        out = pv.admittance_step(slave, (force_s,), (v_s,), dt, params)
+        (v_c,), slave = out.flow, out.port
         x += v_c * dt
         force_s = -k * x
         down.append((force_s, slave.energy_in))
