@@ -187,10 +187,16 @@ def damping(port: Port, power_out: float, norm2: float, dt: float, min_norm: flo
 
 
 def dot(a: Sequence[float], b: Sequence[float]) -> float:
-    """Dot product of two equal-length vectors."""
+    """Dot product of two equal-length vectors (ValueError if their lengths differ)."""
+    # An index loop, not zip(..., strict=True): compiled, a call with a keyword argument goes
+    # through the generic call path (~3,700 instructions a dot, six dots a tick;
+    # python -m bench.bench_instructions).
+    n = len(a)
+    if len(b) != n:
+        raise ValueError(f"dot of vectors of lengths {n} and {len(b)}")
     total = 0.0
-    for x, y in zip(a, b, strict=True):
-        total += x * y
+    for i in range(n):
+        total += a[i] * b[i]
     return total
 
 
@@ -246,7 +252,7 @@ def impedance_step(
         alpha = min(alpha, max_gain(effort, flow, limit))
     if alpha <= 0.0:
         return Impedance(tuple(effort), 0.0, book(port, p_out, dt))
-    out = tuple(e - alpha * f for e, f in zip(effort, flow, strict=True))
+    out = tuple([effort[i] - alpha * flow[i] for i in range(len(effort))])
     return Impedance(out, alpha, book(port, p_out - alpha * n2, dt, dt * alpha * n2))
 
 
@@ -280,5 +286,5 @@ def admittance_step(
     beta = damping(port, p_out, n2, dt, params.min_norm) if params.enabled else 0.0
     if beta <= 0.0:
         return Admittance(tuple(flow), 0.0, book(port, p_out, dt))
-    out = tuple(f + beta * e for e, f in zip(effort, flow, strict=True))
+    out = tuple([flow[i] + beta * effort[i] for i in range(len(flow))])
     return Admittance(out, beta, book(port, p_out - beta * n2, dt, dt * beta * n2))

@@ -218,20 +218,24 @@ class _Sines:
 
     def at(self, t: float) -> tuple[Vec2, Vec2]:
         """Offset [m] and its rate [m/s] at time ``t`` [s]."""
-
-        def axis(comps: tuple[tuple[float, float, float], ...]) -> tuple[float, float]:
-            # A plain loop: this runs twice per servo step (tremor and drift).
-            pos = vel = 0.0
-            sin, cos = math.sin, math.cos
-            for a, w, p in comps:
-                angle = w * t + p
-                pos += a * sin(angle)
-                vel += a * w * cos(angle)
-            return pos, vel
-
-        px, vx = axis(self.x)
-        py, vy = axis(self.y)
+        px, vx = _sines_at(self.x, t)
+        py, vy = _sines_at(self.y, t)
         return (px, py), (vx, vy)
+
+
+def _sines_at(comps: tuple[tuple[float, float, float], ...], t: float) -> tuple[float, float]:
+    """One axis of :meth:`_Sines.at`: Σ a·sin(ωt + p) and its rate.
+
+    A module-level function calling ``math.sin`` by name: compiled, that is the C function;
+    a closure, or ``sin = math.sin`` bound to a local, is a generic Python call instead. It
+    runs twice per servo step (tremor and drift).
+    """
+    pos = vel = 0.0
+    for a, w, p in comps:
+        angle = w * t + p
+        pos += a * math.sin(angle)
+        vel += a * w * math.cos(angle)
+    return pos, vel
 
 
 def _min_jerk(tau: float) -> tuple[float, float]:
