@@ -1,6 +1,6 @@
 """Instructions per control tick of the lockstep runner, counted by valgrind (box-independent).
 
-Usage: python -m bench.bench_instructions [--scenario NAME] [--seconds S]
+Usage: python -m bench.bench_instructions [--scenario NAME] [--seconds S] [--top N]
 
 The real-time factor of ``bench.bench_scenarios`` moves 2-5x from one day to another on the
 same kind of VM (its reference loop shows it), which drowns a 10 % change. Instructions do not
@@ -11,6 +11,9 @@ core), and prints the difference divided by the extra control ticks: start-up (i
 route plan) cancels out. It also prints what that count means in time at the rate this box
 retires instructions right now (the same run timed natively), so a reader can see which
 share of a tick is the count and which the box.
+
+With ``--top N`` it also lists the N compiled functions that cost the most per tick (inclusive:
+with what they call), from ``callgrind_annotate`` of the same two runs, differenced the same way.
 
 Takes 3-4 minutes on the 2-core VM (callgrind runs code ~50x slower). Needs valgrind (Debian
 package ``valgrind``; not needed by the tests, so ``make system-deps`` does not install it).
@@ -37,6 +40,8 @@ BASE_S = 1.0
 DT = 1e-3
 """Control period of the shipped scenarios [s]."""
 COLLECTED = re.compile(r"Collected\s*:\s*(\d+)")
+ANNOTATED = re.compile(r"^\s*([\d,]+) \([\s\d.]+%\)\s+\S*?:(CPyDef_\w+)")
+"""A ``callgrind_annotate --inclusive=yes`` line of a compiled (mypyc) function."""
 
 
 def child(name: str, seconds: float) -> None:
@@ -79,6 +84,28 @@ def collected(proc: subprocess.Popen[str], what: str) -> tuple[int, int]:
     return int(match.group(1)), int(ticks.group(1))
 
 
+def inclusive(out_file: Path) -> dict[str, int]:
+    """Inclusive instructions of each compiled function in a callgrind output file."""
+    text = subprocess.run(
+        ["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out_file)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    costs: dict[str, int] = {}
+    for line in text.splitlines():
+        match = ANNOTATED.match(line)
+        if match:
+            name = match.group(2)
+            costs[name] = costs.get(name, 0) + int(match.group(1).replace(",", ""))
+    return costs
+
+
+def readable(symbol: str) -> str:
+    """``CPyDef_sim___SimRobot___step`` → ``sim.SimRobot.step``."""
+    return symbol.removeprefix("CPyDef_").replace("___", ".")
+
+
 def native_us_per_tick(name: str, seconds: float) -> float:
     """Wall-clock µs per tick of the same run, natively now (best of 2; the box's speed).
 
@@ -99,6 +126,9 @@ def main() -> None:
     parser.add_argument("--scenario", default="amroffice-tour", help="shipped scenario name")
     parser.add_argument(
         "--seconds", type=float, default=2.0, help="simulated seconds counted (after the first)"
+    )
+    parser.add_argument(
+        "--top", type=int, default=0, metavar="N", help="also list the N costliest functions"
     )
     parser.add_argument("--child", metavar="NAME", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -122,9 +152,20 @@ def main() -> None:
         ir_short, ticks_short = collected(short, f"{BASE_S:g} s")
         ir_long, ticks_long = collected(long, f"{BASE_S + args.seconds:g} s")
         took = time.perf_counter() - t0
-    per_tick = (ir_long - ir_short) / (ticks_long - ticks_short)
+        extra = ticks_long - ticks_short
+        if args.top > 0:
+            short_costs = inclusive(Path(tmp) / f"callgrind.{BASE_S:g}.out")
+            long_costs = inclusive(Path(tmp) / f"callgrind.{BASE_S + args.seconds:g}.out")
+            top = sorted(((c - short_costs.get(f, 0)) / extra, f) for f, c in long_costs.items())[
+                ::-1
+            ][: args.top]
+    per_tick = (ir_long - ir_short) / extra
     print(f"  {ir_short:,} and {ir_long:,} instructions ({took:.0f} s under callgrind)")
     print(f"  {per_tick:,.0f} instructions per 1 ms control tick")
+    if args.top > 0:
+        print("  costliest compiled functions, instructions per tick with what they call:")
+        for cost, symbol in top:
+            print(f"    {cost:10,.0f}  {100.0 * cost / per_tick:5.1f} %  {readable(symbol)}")
     us = native_us_per_tick(args.scenario, args.seconds)
     rate = per_tick / us
     print(
