@@ -21,7 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from common.config import param, validate
-from master.device import ZERO3, Vec2, Vec3
+from master.device import ZERO3, Vec2, Vec3, finite3
 from master.mapping import world_to_device
 
 
@@ -120,7 +120,7 @@ class ForceRenderer:
         fx, fy = force_world
         s = self.params.scale
         device = world_to_device((fx * s, fy * s)) if s > 0.0 else ZERO3
-        if not all(math.isfinite(c) for c in device):
+        if not finite3(device):
             self._nonfinite += 1
             self.fault()
             self._force = ZERO3

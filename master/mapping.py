@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from common.config import param, validate
 from common.errors import ConfigError
-from master.device import DeviceSample, Vec2, Vec3
+from master.device import DeviceSample, Vec2, Vec3, finite3
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,8 +132,7 @@ def _clip_norm(v: Vec2, limit: float) -> Vec2:
 
 def map_sample(sample: DeviceSample, params: MappingParams) -> MappedCommand:
     """Map one device sample to the command of eq. (19) and design §5 (world frame)."""
-    finite = all(math.isfinite(c) for c in (*sample.position, *sample.velocity))
-    if not finite:
+    if not (finite3(sample.position) and finite3(sample.velocity)):
         return MappedCommand(False, params.L_min, (0.0, 0.0), (0.0, 0.0))
     d = device_to_world(sample.position)
     L = look_ahead(d, params)
@@ -154,7 +153,7 @@ def smooth_velocity(previous: Vec3, raw: Vec3, dt: float, params: MappingParams)
     ``previous`` restarts the filter at ``raw``; a non-positive ``dt`` keeps ``previous``.
     """
     f = params.velocity_cutoff
-    if f <= 0.0 or not all(math.isfinite(c) for c in (*raw, *previous)):
+    if f <= 0.0 or not (finite3(raw) and finite3(previous)):
         return raw
     if not math.isfinite(dt) or dt <= 0.0:
         return previous

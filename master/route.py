@@ -11,6 +11,7 @@ and scipy; no clock, no I/O.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from collections.abc import Sequence
@@ -56,6 +57,16 @@ class Route:
     """Vertices, shape (N, 2) [m], N ≥ 2; the last one is the goal itself."""
     s: FloatArray
     """Arc length at each vertex, shape (N,) [m]; ``s[0] = 0``."""
+    _xs: list[float] = dataclasses.field(init=False, repr=False)
+    _ys: list[float] = dataclasses.field(init=False, repr=False)
+    _arc: list[float] = dataclasses.field(init=False, repr=False)
+    """The same vertices and arc lengths as plain lists, for :meth:`project` (compiled, a list
+    of floats is read without numpy's per-call overhead)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_xs", self.points[:, 0].tolist())
+        object.__setattr__(self, "_ys", self.points[:, 1].tolist())
+        object.__setattr__(self, "_arc", self.s.tolist())
 
     @staticmethod
     def through(points: Sequence[Vec2] | FloatArray) -> Route:
@@ -99,22 +110,22 @@ class Route:
         # never decreases (found by bisection: a route is hundreds of segments). The window
         # holds a few dozen, so plain floats beat numpy's per-call overhead here (this runs
         # twice per state the goal-seeking operator receives).
-        lo = int(np.searchsorted(self.s[1:], s_lo, side="left"))
-        hi = int(np.searchsorted(self.s[:-1], s_hi, side="right"))
+        arc, xs, ys = self._arc, self._xs, self._ys
+        n = len(arc)
+        lo = bisect.bisect_left(arc, s_lo, 1) - 1  # = searchsorted(s[1:], s_lo, "left")
+        hi = bisect.bisect_right(arc, s_hi, 0, n - 1)  # = searchsorted(s[:-1], s_hi, "right")
         if hi <= lo:
-            lo, hi = len(self.s) - 2, len(self.s) - 1
-        pts: list[list[float]] = self.points[lo : hi + 1].tolist()
-        arc: list[float] = self.s[lo:hi].tolist()
+            lo, hi = n - 2, n - 1
         qx, qy = float(p[0]), float(p[1])
         best_d = best_s = math.nan
-        for j in range(hi - lo):
-            (ax, ay), (bx, by) = pts[j], pts[j + 1]
+        for j in range(lo, hi):
+            ax, ay, bx, by = xs[j], ys[j], xs[j + 1], ys[j + 1]
             ex, ey = bx - ax, by - ay
             len2 = ex * ex + ey * ey
             f = ((qx - ax) * ex + (qy - ay) * ey) / len2 if len2 > 0.0 else 0.0
             f = 0.0 if f < 0.0 else 1.0 if f > 1.0 else f
             d = math.hypot(ax + f * ex - qx, ay + f * ey - qy)
-            if j == 0 or d < best_d:  # the first nearest, as numpy's argmin
+            if j == lo or d < best_d:  # the first nearest, as numpy's argmin
                 best_d, best_s = d, arc[j] + f * math.sqrt(len2)
         return min(max(best_s, s_lo), s_hi), best_d
 

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 from common.config import param, validate
-from master.device import ZERO3, DeviceSample, Vec3
+from master.device import ZERO3, DeviceSample, Vec3, finite3
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +57,7 @@ def clamp_force(force: Vec3, max_force: float) -> tuple[Vec3, bool]:
 
     Returns the force and whether it was finite.
     """
-    if not all(math.isfinite(c) for c in force):
+    if not finite3(force):
         return ZERO3, False
     n = _norm(force)
     if n > max_force:
@@ -230,7 +230,7 @@ class SimulatedOmni:
         """
         if not math.isfinite(dt) or dt < 0.0:
             raise ValueError(f"dt = {dt!r} must be a finite non-negative time [s]")
-        if not all(math.isfinite(c) for c in hand_force):
+        if not finite3(hand_force):
             hand_force = ZERO3
         p = self.params
         n = max(1, math.ceil(dt * p.servo_rate - 1e-9))
