@@ -188,14 +188,22 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
         m.close()
 
 
+FIRST_PRESS_S = 2.0
+"""Script time of the first deadman press [s]. A press before the master's link is up is, by
+design, no edge, and the script then holds it until ``release_at``: the first drive never
+comes and the test's later steps wait on the wrong press. 0.3 s was too early once the
+master's loop ran at its full 1 kHz (the script runs in loop ticks): a CI run's master
+linked up at 0.4 s and engaged only on the second press (2026-12-20)."""
+
+
 def repress_script(path: Path, release_at: float, y: float, then: float) -> Path:
-    """Deadman released at start, held (stylus at ``y``) from 0.3 s to ``release_at`` [s],
-    released 0.5 s, then pressed again (the new edge) for ``then`` [s]."""
+    """Deadman released at start, held (stylus at ``y``) from :data:`FIRST_PRESS_S` to
+    ``release_at`` [s], released 0.5 s, then pressed again (the new edge) for ``then`` [s]."""
     return script(
         path,
         [
-            (0.3, 0, 0, False),
-            (release_at - 0.3, 0.0, y, True),
+            (FIRST_PRESS_S, 0, 0, False),
+            (release_at - FIRST_PRESS_S, 0.0, y, True),
             (0.5, 0, 0, False),
             (then, 0.0, y, True),
         ],
