@@ -15,7 +15,7 @@ share of a tick is the count and which the box.
 With ``--top N`` it also lists the N compiled functions that cost the most per tick (inclusive:
 with what they call), from ``callgrind_annotate`` of the same two runs, differenced the same way.
 
-Takes 3-4 minutes on the 2-core VM (callgrind runs code ~50x slower). Needs valgrind (Debian
+Takes 2-6 minutes on the 2-core VM (callgrind runs code ~50x slower). Needs valgrind (Debian
 package ``valgrind``; not needed by the tests, so ``make system-deps`` does not install it).
 """
 
