@@ -19,6 +19,8 @@ before the packages can be imported.
 
 from __future__ import annotations
 
+import ast
+import functools
 import hashlib
 import importlib.machinery
 import json
@@ -63,8 +65,10 @@ reads the field docs of its JSON schemas from the ``.py`` beside the extension.)
 FAST_INIT: a frozen dataclass built every tick (the messages, :class:`master.device.DeviceSample`,
 :class:`slave.dynamics.PlantState`, ...) writes its ``__init__`` out with
 ``object.__setattr__``. The one ``dataclasses`` generates is interpreted Python even in a
-compiled module (1-4 µs a call on the project's VM); written out, mypyc compiles it to direct
-stores (about 50 ns), and it still works interpreted. ``tests/unit/test_fast_init.py`` checks
+compiled module; written out, mypyc compiles it to direct stores, and it still works
+interpreted. (An ad hoc ``timeit``, not a benchmark: 1-4 µs against about 50 ns a call on the
+project's VM. What the benchmark printed is the instruction count per tick,
+``python -m bench.bench_instructions``: docs/scenarios.md.) ``tests/unit/test_fast_init.py`` checks
 each written-out ``__init__`` against its fields.
 
 mypyc compiles ``functools.cached_property`` as a plain property that re-runs on every access
@@ -81,6 +85,23 @@ MANIFEST: Final = ROOT / "common" / "_native.json"
 
 def source(module: str) -> Path:
     return ROOT / (module.replace(".", "/") + ".py")
+
+
+@functools.cache
+def class_source(cls: type) -> ast.ClassDef:
+    """The class statement of ``cls``, parsed (once) from the ``.py`` source of its module.
+
+    What a compiled class no longer says about itself: ``inspect.getsource`` finds nothing
+    beside an extension, and mypyc keeps neither the docstring nor the item types of the
+    annotations (``tuple[float, float]`` reads as ``type``). The node is shared: do not
+    modify it. Raises OSError or SyntaxError if the source cannot be read, LookupError if it
+    has no such class.
+    """
+    path = source(cls.__module__)
+    for node in ast.parse(path.read_text(encoding="utf-8"), str(path)).body:
+        if isinstance(node, ast.ClassDef) and node.name == cls.__name__:
+            return node
+    raise LookupError(f"{path}: no class {cls.__name__} in the source")
 
 
 def extensions(module: str) -> list[Path]:

@@ -189,8 +189,9 @@ def damping(port: Port, power_out: float, norm2: float, dt: float, min_norm: flo
 def dot(a: Sequence[float], b: Sequence[float]) -> float:
     """Dot product of two equal-length vectors (ValueError if their lengths differ)."""
     # An index loop, not zip(..., strict=True): compiled, a call with a keyword argument goes
-    # through the generic call path (~3,700 instructions a dot, six dots a tick;
-    # python -m bench.bench_instructions).
+    # through the generic call path: dot's inclusive instructions a tick went 22.5k -> 5.6k
+    # (the callgrind differencing of bench_instructions, done by hand before it had --top;
+    # --top printed the 5.6k).
     n = len(a)
     if len(b) != n:
         raise ValueError(f"dot of vectors of lengths {n} and {len(b)}")

@@ -90,21 +90,11 @@ def _json_type(tp: Any) -> dict[str, Any]:
 
 
 def _class_source(cls: type) -> ast.ClassDef:
-    """The class statement of ``cls``, parsed from the ``.py`` source of its module.
-
-    The source lies beside the module's extension when ``make native`` compiled it, where
-    ``inspect.getsource`` finds nothing and the compiled class's ``__annotations__`` have lost
-    their item types (``tuple[float, float]`` reads as ``type``).
-    """
-    path = native.source(cls.__module__)
+    """:func:`common.native.class_source`, failing as a RecordingError."""
     try:
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-    except (OSError, SyntaxError, ValueError) as exc:
-        raise RecordingError(f"{path}: cannot read the source of {cls.__name__}: {exc}") from exc
-    for node in tree.body:
-        if isinstance(node, ast.ClassDef) and node.name == cls.__name__:
-            return node
-    raise RecordingError(f"{path}: no class {cls.__name__} in the source")
+        return native.class_source(cls)
+    except (OSError, SyntaxError, LookupError) as exc:
+        raise RecordingError(f"cannot read the source of {cls.__name__}: {exc}") from exc
 
 
 def _field_hints(cls: type) -> dict[str, Any]:

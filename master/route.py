@@ -60,8 +60,8 @@ class Route:
     _xs: list[float] = dataclasses.field(init=False, repr=False)
     _ys: list[float] = dataclasses.field(init=False, repr=False)
     _arc: list[float] = dataclasses.field(init=False, repr=False)
-    """The same vertices and arc lengths as plain lists, for :meth:`project` (compiled, a list
-    of floats is read without numpy's per-call overhead)."""
+    """The same vertices and arc lengths as plain lists, for :meth:`at` and :meth:`project`
+    (compiled, a list of floats is read without numpy's per-call overhead)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_xs", self.points[:, 0].tolist())
@@ -94,11 +94,12 @@ class Route:
 
     def at(self, s: float) -> Vec2:
         """The point at arc length ``s`` [m] (clamped to the ends)."""
-        s = min(max(s, 0.0), self.length)
-        i = int(np.searchsorted(self.s, s, side="right")) - 1
-        i = min(max(i, 0), len(self.s) - 2)
-        s0, s1 = self.s[i : i + 2].tolist()
-        (ax, ay), (bx, by) = self.points[i : i + 2].tolist()
+        arc, xs, ys = self._arc, self._xs, self._ys
+        s = min(max(s, 0.0), arc[-1])
+        i = bisect.bisect_right(arc, s) - 1  # = searchsorted(s, s, "right") - 1
+        i = min(max(i, 0), len(arc) - 2)
+        s0, s1 = arc[i], arc[i + 1]
+        ax, ay, bx, by = xs[i], ys[i], xs[i + 1], ys[i + 1]
         span = s1 - s0
         f = 0.0 if span <= 0.0 else (s - s0) / span
         return ax + f * (bx - ax), ay + f * (by - ay)

@@ -45,9 +45,7 @@ def reference(cls: type) -> type:
     """``cls`` as ``dataclasses`` builds it from its source with the written-out init removed."""
     module = sys.modules[cls.__module__]
     path = native.source(cls.__module__)
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    node = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls.__name__)
-    node = copy.deepcopy(node)
+    node = copy.deepcopy(native.class_source(cls))  # shared node: edit a copy
     inits = [s for s in node.body if isinstance(s, ast.FunctionDef) and s.name == "__init__"]
     assert inits, f"{cls.__name__} has no written-out __init__ any more: drop it from FAST_INIT"
     node.body = [s for s in node.body if s not in inits]
