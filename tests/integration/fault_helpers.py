@@ -30,6 +30,14 @@ OPEN_ROOM = "5.5,1.5,90"  # office.map: 8 m of open room ahead (+Y)
 FORWARD = (0.0, 0.5)  # world m/s along +Y, the open room's free direction
 
 
+FIRST_PRESS_S = 2.0
+"""Script time of the first deadman press [s], for every script that drives. A press before
+the master's link is up is, by design, no edge, and the script then holds it: the first drive
+never comes and the test's later steps wait on the wrong press. 0.3 s was too early once the
+master's loop ran at its full 1 kHz (the script runs in loop ticks): a CI run's master
+linked up at 0.4 s and engaged only on the second press (2026-12-20)."""
+
+
 def script(path: Path, segments: list[tuple[float, float, float, bool]]) -> Path:
     """An operator script of (duration s, x, y, deadman) segments."""
     text = "novice = false\nseed = 1\n"
@@ -40,6 +48,12 @@ def script(path: Path, segments: list[tuple[float, float, float, bool]]) -> Path
         )
     path.write_text(text)
     return path
+
+
+def drive_script(path: Path, seconds: float, x: float, y: float) -> Path:
+    """Deadman released until :data:`FIRST_PRESS_S`, then held at (``x``, ``y``) for
+    ``seconds``."""
+    return script(path, [(FIRST_PRESS_S, 0.0, 0.0, False), (seconds, x, y, True)])
 
 
 def rss_kib(pid: int, field: str = "VmRSS") -> int:
@@ -193,10 +207,33 @@ class FakeMaster:
             k += 1
             time.sleep(max(0.0, t0 + k / rate - time.monotonic()))
 
-    def engage(self) -> None:
-        """The deadman edge: enable false, then true."""
-        self.send_for(0.3, False)
+    def engage(self, observer: Observer) -> None:
+        """The deadman edge: :meth:`release`, then enable true for 50 ms."""
+        self.release(observer)
         self.send_for(0.05, True, FORWARD)
+
+    def release(self, observer: Observer, timeout: float = 20.0) -> None:
+        """Send enable false until the slave's state shows this session in control and
+        stopped by the deadman: the "off" half of an edge, applied.
+
+        Awaited, not timed: the first commands of a new session can go nowhere while Zenoh
+        is still telling it about the slave's subscriber. A fixed 0.3 s of releases was all
+        lost that way twice in CI on a loaded 2-core box, and the robot never drove."""
+
+        def released() -> bool:
+            st = observer.last_state()
+            return st.controller == self.session_id and st.stop_reason == "deadman"
+
+        def why() -> str:
+            st = observer.last_state()
+            return (
+                f"the slave to apply a release of session {self.session_id} (last state: "
+                f"controller {st.controller!r}, stop_reason {st.stop_reason!r}, "
+                f"rejects {st.rejects}; {self.seq} commands sent)"
+            )
+
+        self.send_for(timeout, False, until=released)
+        observer.wait_for(released, 0.0, why)
 
     def start_stream(self, enable: bool, vel: tuple[float, float], rate: float = 500.0) -> None:
         """Keep sending in a background thread until :meth:`stop_stream`."""

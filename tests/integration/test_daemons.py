@@ -18,7 +18,7 @@ from common.keys import Keys
 from common.messages import Reset, ResetReply
 from slave.node import SlaveConfig
 from tests.integration.conftest import Observer
-from tests.integration.fault_helpers import FORWARD, FakeMaster
+from tests.integration.fault_helpers import FIRST_PRESS_S, FORWARD, FakeMaster, drive_script, script
 
 pytestmark = pytest.mark.integration
 
@@ -29,18 +29,6 @@ DT = SlaveConfig().sim.dt
 """The slave's plant step [s], one per loop tick."""
 STATE_TICKS = round(1.0 / (SlaveConfig().state_rate * DT))
 """Loop ticks between two of the slave's states (20: 50 Hz at 1 kHz)."""
-
-
-def script(tmp_path: Path, name: str, segments: list[tuple[float, float, float, bool]]) -> Path:
-    text = "novice = false\nseed = 1\n"
-    for duration, x, y, deadman in segments:
-        text += (
-            f"\n[[segments]]\nduration = {duration}\nx = {x}\ny = {y}\n"
-            f"deadman = {'true' if deadman else 'false'}\n"
-        )
-    path = tmp_path / f"{name}.toml"
-    path.write_text(text)
-    return path
 
 
 def start_slave(procs, endpoint: str, pose: str, *extra: str):
@@ -86,7 +74,7 @@ def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
 ) -> None:
     start_slave(procs, endpoint, OPEN_ROOM)
     observer.wait_for(lambda: bool(observer.states), 20, "slave state")
-    drive = script(tmp_path, "drive", [(0.3, 0, 0, False), (30.0, 0.0, 0.6, True)])
+    drive = drive_script(tmp_path / "drive.toml", 30.0, 0.0, 0.6)
     master = start_master(procs, endpoint, drive)
     observer.wait_for(lambda: observer.last_state().speed[0] >= 0.4, 20, "v ≥ 0.4 m/s")
     v = observer.last_state().speed[0]
@@ -112,7 +100,7 @@ def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
     # plus the 20 ms state period with which we see it
     assert took <= 1.1 * (0.1 + v / DECEL) + 0.02, (took, stopped.stamp - killed, v)
     assert observer.last_state().contacts == 0
-    held = script(tmp_path, "held", [(4.0, 0.0, 0.8, True)])  # deadman held from the start
+    held = script(tmp_path / "held.toml", [(4.0, 0.0, 0.8, True)])  # deadman held from the start
     start_master(procs, endpoint, held)
     t0 = time.monotonic()
     observer.wait_for(lambda: time.monotonic() - t0 > 3.0, 10, "3 s")
@@ -126,7 +114,8 @@ def test_deadman_release_while_deflected_stops_and_stays_stopped(
     start_slave(procs, endpoint, OPEN_ROOM)
     observer.wait_for(lambda: bool(observer.states), 20, "slave state")
     path = script(
-        tmp_path, "release", [(0.3, 0, 0, False), (3.0, 0.0, 0.7, True), (3.0, 0.0, 0.7, False)]
+        tmp_path / "release.toml",
+        [(FIRST_PRESS_S, 0, 0, False), (3.0, 0.0, 0.7, True), (3.0, 0.0, 0.7, False)],
     )
     master = start_master(procs, endpoint, path)
     observer.wait_for(lambda: observer.last_state().speed[0] > 0.2, 20, "driving")
@@ -233,7 +222,7 @@ def test_delay_shim_50ms_each_way_shows_in_the_measured_rtt(
 ) -> None:
     start_slave(procs, endpoint, OPEN_ROOM, "--delay-ms", "50")
     observer.wait_for(lambda: bool(observer.states), 20, "slave state")
-    path = script(tmp_path, "still", [(0.3, 0, 0, False), (3.0, 0.0, 0.0, True)])
+    path = drive_script(tmp_path / "still.toml", 3.0, 0.0, 0.0)
     master = start_master(procs, endpoint, path, "--delay-ms", "50")
     assert master.wait(timeout=30) == 0
     p50, p99, n = rtt_summary(master.output())
@@ -249,7 +238,7 @@ def test_a_stop_signal_to_both_exits_0_within_2_s(
 ) -> None:
     slave = start_slave(procs, endpoint, OPEN_ROOM)
     observer.wait_for(lambda: bool(observer.states), 20, "slave state")
-    path = script(tmp_path, "long", [(0.3, 0, 0, False), (60.0, 0.0, 0.5, True)])
+    path = drive_script(tmp_path / "long.toml", 60.0, 0.0, 0.5)
     master = start_master(procs, endpoint, path)
     observer.wait_for(lambda: observer.last_state().speed[0] > 0.1, 20, "driving")
     for proc in (master, slave):
@@ -265,14 +254,10 @@ def test_a_second_master_cannot_drive_and_is_told_who_holds_control(
 ) -> None:
     start_slave(procs, endpoint, OPEN_ROOM)
     observer.wait_for(lambda: bool(observer.states), 20, "slave state")
-    first = start_master(
-        procs, endpoint, script(tmp_path, "first", [(0.3, 0, 0, False), (8.0, 0.0, 0.0, True)])
-    )
+    first = start_master(procs, endpoint, drive_script(tmp_path / "first.toml", 8.0, 0.0, 0.0))
     observer.wait_for(lambda: observer.last_state().controller != "", 20, "a controller")
     holder = observer.last_state().controller
-    second = start_master(
-        procs, endpoint, script(tmp_path, "second", [(0.3, 0, 0, False), (3.0, 0.0, 1.0, True)])
-    )
+    second = start_master(procs, endpoint, drive_script(tmp_path / "second.toml", 3.0, 0.0, 1.0))
     assert second.wait(timeout=30) == 0
     assert observer.last_state().controller == holder
     late = [s for _, s in observer.states]
@@ -305,7 +290,7 @@ def test_reset_pose_puts_the_robot_back_only_for_its_controller_and_only_at_rest
     start = observer.last_state().pose
     driver, other = FakeMaster(endpoint), FakeMaster(endpoint)
     try:
-        driver.engage()
+        driver.engage(observer)
         driver.start_stream(True, FORWARD)
         observer.wait_for(lambda: observer.last_state().speed[0] > 0.2, 20, "driving")
         refused = ask_reset(other, 1)  # someone else holds control

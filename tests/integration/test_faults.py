@@ -31,11 +31,13 @@ from master.status import MasterStatus
 from tests.integration.conftest import Proc, free_port
 from tests.integration.fault_helpers import (
     DECEL,
+    FIRST_PRESS_S,
     FORWARD,
     OPEN_ROOM,
     FakeMaster,
     FakeSlave,
     FaultObserver,
+    drive_script,
     master_zenoh_config,
     rss_kib,
     script,
@@ -157,7 +159,7 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     m = FakeMaster(endpoint)
     try:
-        m.engage()
+        m.engage(obs)
         last = m.send_for(15, True, FORWARD, until=lambda: obs.last_state().speed[0] >= 0.4)
         t_last = m.last_put
         obs.wait_until(t_last + 3.0)  # 3 s of silence
@@ -186,14 +188,6 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
         assert s.speed[0] > 0.1, (s.mode, s.stop_reason, s.rejects, f"max gap {m.max_gap:.3f} s")
     finally:
         m.close()
-
-
-FIRST_PRESS_S = 2.0
-"""Script time of the first deadman press [s]. A press before the master's link is up is, by
-design, no edge, and the script then holds it until ``release_at``: the first drive never
-comes and the test's later steps wait on the wrong press. 0.3 s was too early once the
-master's loop ran at its full 1 kHz (the script runs in loop ticks): a CI run's master
-linked up at 0.4 s and engaged only on the second press (2026-12-20)."""
 
 
 def repress_script(path: Path, release_at: float, y: float, then: float) -> Path:
@@ -271,7 +265,7 @@ def test_delayed_reordered_duplicated_and_replayed_commands_never_apply_twice_or
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     m = FakeMaster(endpoint)
     try:
-        m.engage()
+        m.engage(obs)
         seq0 = m.seq  # the command in force when the mix starts
         obs.wait_for(lambda: obs.feedback[-1][1].cmd_seq == seq0, 5, "engage echoed")
         t_echo = time.monotonic()
@@ -365,7 +359,7 @@ def test_frozen_laser_stops_the_robot_within_the_scan_timeout_and_says_why(
     # at 0.05 m/s, speeding up)
     slave = start_slave(procs, endpoint, "--inject-fault", "laser-freeze@8")
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
-    path = script(tmp_path / "drive.toml", [(0.3, 0, 0, False), (30.0, 0.0, 0.5, True)])
+    path = drive_script(tmp_path / "drive.toml", 30.0, 0.0, 0.5)
     start_master(procs, endpoint, path, obs)
     obs.wait_for(
         lambda: obs.last_state().stop_reason == "scan_stale" and obs.last_state().speed[0] < 1e-3,
@@ -415,7 +409,7 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         # The deadman edge's "on" half is the flood itself: a pause between an engage and the
         # flood longer than the slave's 100 ms command timeout stops the robot, which then
         # waits for a new edge (a CI run saw v = 0 all through the flood that way).
-        m.send_for(0.3, False)
+        m.release(obs)
         s0 = obs.last_state()
         t0 = time.monotonic()
         n = rearms = 0
@@ -493,7 +487,7 @@ def test_2_mb_and_100_mb_cmd_payloads_are_dropped_without_a_memory_spike(
 ) -> None:
     slave = start_slave(procs, endpoint)
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
-    path = script(tmp_path / "slow.toml", [(0.3, 0, 0, False), (40.0, 0.0, 0.15, True)])
+    path = drive_script(tmp_path / "slow.toml", 40.0, 0.0, 0.15)
     start_master(procs, endpoint, path, obs)
     obs.wait_for(lambda: obs.last_state().mode == "driving", 20, "driving")
     base = overrun_rate(obs, 2.0)
@@ -590,7 +584,7 @@ def start_master_on_fake_slave(  # type: ignore[no-untyped-def]
     # --no-passivity: the fake slave books no channel energy (its counter stays 0), so the
     # master's channel controller would rightly damp away every force that moves the stylus;
     # these tests are about the renderer's bounds, the passivity layer has its own
-    path = script(tmp_path / "hold.toml", [(0.3, 0, 0, False), (40.0, 0.0, 0.0, True)])
+    path = drive_script(tmp_path / "hold.toml", 40.0, 0.0, 0.0)
     return start_master(procs, endpoint, path, obs, "--config", str(cfg), "--no-passivity", *extra)
 
 
@@ -882,7 +876,7 @@ def test_clean_shutdown_under_load_20_times_exits_fast_and_sends_zero_last(
     procs, tmp_path: Path
 ) -> None:
     """20 shutdowns of each daemon while driving, two slave+master pairs at a time."""
-    path = script(tmp_path / "long.toml", [(0.3, 0, 0, False), (60.0, 0.0, 0.5, True)])
+    path = drive_script(tmp_path / "long.toml", 60.0, 0.0, 0.5)
     exits: list[float] = []
     for round_ in range(10):
         pairs = []
