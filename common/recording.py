@@ -199,16 +199,6 @@ def _ns(t: float) -> int:
     return round(t * 1e9)
 
 
-def _fmt(x: object) -> str:
-    if isinstance(x, bool):
-        return "1" if x else "0"
-    if isinstance(x, int):
-        return str(x)
-    if isinstance(x, str):
-        return x
-    return repr(float(x))  # type: ignore[arg-type]  # float() also strips numpy scalars
-
-
 def _norm(f: Sequence[float]) -> float:
     return math.hypot(float(f[0]), float(f[1]))
 
@@ -333,12 +323,22 @@ class Recorder:
         fv = fb.force_virtual if fb else (_NAN, _NAN)
         dev = dev if dev is not None else (_NAN, _NAN)
         x, y, phi = msg.pose
-        values = (
+        floats = (
             t, x, y, phi, *msg.speed, msg.L, *msg.ref_point, *msg.target, *msg.force, *fo, *fv,
-            *dev, msg.min_clearance, msg.contacts, msg.mode, msg.locked,
-            *(extra.get(k, _NAN) for k in self._extra_keys),
+            *dev, msg.min_clearance,
         )  # fmt: skip
-        self._rows.writerow([_fmt(v) for v in values])
+        # The csv module writes a float with repr (the shortest round-trip form) and an int or
+        # str with str; float() first also makes a numpy scalar, or an int where a float is
+        # meant, a float (one text for one value, compiled or not).
+        self._rows.writerow(
+            [
+                *map(float, floats),
+                int(msg.contacts),
+                str(msg.mode),
+                1 if msg.locked else 0,
+                *[float(extra.get(k, _NAN)) for k in self._extra_keys],
+            ]
+        )
 
     def _update(self, t: float, msg: State, dev: Vec2 | None) -> None:
         x, y = float(msg.pose[0]), float(msg.pose[1])
