@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
 
 from common.config import param, validate
 
@@ -186,12 +185,13 @@ def damping(port: Port, power_out: float, norm2: float, dt: float, min_norm: flo
     return need / norm2
 
 
-def dot(a: Sequence[float], b: Sequence[float]) -> float:
+def dot(a: tuple[float, ...], b: tuple[float, ...]) -> float:
     """Dot product of two equal-length vectors (ValueError if their lengths differ)."""
     # An index loop, not zip(..., strict=True): compiled, a call with a keyword argument goes
     # through the generic call path: dot's inclusive instructions a tick went 22.5k -> 5.6k
     # (the callgrind differencing of bench_instructions, done by hand before it had --top;
-    # --top printed the 5.6k).
+    # --top printed the 5.6k). Tuples, not any Sequence: compiled, an item of a tuple is read
+    # in C, an item of a Sequence through the generic protocol.
     n = len(a)
     if len(b) != n:
         raise ValueError(f"dot of vectors of lengths {n} and {len(b)}")
@@ -201,7 +201,7 @@ def dot(a: Sequence[float], b: Sequence[float]) -> float:
     return total
 
 
-def max_gain(force: Sequence[float], along: Sequence[float], limit: float) -> float:
+def max_gain(force: tuple[float, ...], along: tuple[float, ...], limit: float) -> float:
     """Largest g ≥ 0 with |force − g·along| ≤ ``limit`` (inf if ``along`` is zero).
 
     Caps a damper so the damped force stays within a device's force limit. A ``force``
@@ -235,8 +235,8 @@ class Impedance:
 
 def impedance_step(
     port: Port,
-    effort: Sequence[float],
-    flow: Sequence[float],
+    effort: tuple[float, ...],
+    flow: tuple[float, ...],
     dt: float,
     params: PassivityParams,
     limit: float = math.inf,
@@ -252,7 +252,7 @@ def impedance_step(
     if alpha > 0.0 and math.isfinite(limit):
         alpha = min(alpha, max_gain(effort, flow, limit))
     if alpha <= 0.0:
-        return Impedance(tuple(effort), 0.0, book(port, p_out, dt))
+        return Impedance(effort, 0.0, book(port, p_out, dt))
     out = tuple([effort[i] - alpha * flow[i] for i in range(len(effort))])
     return Impedance(out, alpha, book(port, p_out - alpha * n2, dt, dt * alpha * n2))
 
@@ -275,7 +275,11 @@ class Admittance:
 
 
 def admittance_step(
-    port: Port, effort: Sequence[float], flow: Sequence[float], dt: float, params: PassivityParams
+    port: Port,
+    effort: tuple[float, ...],
+    flow: tuple[float, ...],
+    dt: float,
+    params: PassivityParams,
 ) -> Admittance:
     """One step of a port whose element outputs ``flow`` [m/s] against ``effort`` [N].
 
@@ -286,6 +290,6 @@ def admittance_step(
     n2 = dot(effort, effort)
     beta = damping(port, p_out, n2, dt, params.min_norm) if params.enabled else 0.0
     if beta <= 0.0:
-        return Admittance(tuple(flow), 0.0, book(port, p_out, dt))
+        return Admittance(flow, 0.0, book(port, p_out, dt))
     out = tuple([flow[i] + beta * effort[i] for i in range(len(flow))])
     return Admittance(out, beta, book(port, p_out - beta * n2, dt, dt * beta * n2))

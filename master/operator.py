@@ -266,6 +266,7 @@ class ScriptedHand:
         if rng is None:
             rng = np.random.default_rng(script.seed)
         self._starts: list[float] = []
+        self._last_index = 0
         self._from: list[Vec2] = []
         t = 0.0
         here: Vec2 = (0.0, 0.0)
@@ -293,7 +294,14 @@ class ScriptedHand:
         return t >= self._end
 
     def _index(self, t: float) -> int:
-        return max(0, bisect.bisect_right(self._starts, t) - 1)
+        """The segment of time ``t``: the one of the last call while ``t`` is still in it (it
+        moves a servo period a call), else by bisection."""
+        i, starts = self._last_index, self._starts
+        if starts[i] <= t and (i + 1 == len(starts) or t < starts[i + 1]):
+            return i
+        i = max(0, bisect.bisect_right(starts, t) - 1)
+        self._last_index = i
+        return i
 
     def _blend(self, i: int, t: float) -> tuple[Vec2, Vec2]:
         seg = self.script.segments[i]
@@ -328,14 +336,15 @@ class ScriptedHand:
         """Force [N, device frame] the hand applies to a stylus at ``position``/``velocity``."""
         p = self.params
         target, target_vel = self.target(t)
-        f = [
-            p.stiffness * (target[i] - position[i]) + p.damping * (target_vel[i] - velocity[i])
-            for i in range(3)
-        ]
-        n = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        k, c = p.stiffness, p.damping
+        fx = k * (target[0] - position[0]) + c * (target_vel[0] - velocity[0])
+        fy = k * (target[1] - position[1]) + c * (target_vel[1] - velocity[1])
+        fz = k * (target[2] - position[2]) + c * (target_vel[2] - velocity[2])
+        n = math.sqrt(fx * fx + fy * fy + fz * fz)
         if n > p.max_force:
-            f = [c * p.max_force / n for c in f]
-        return (f[0], f[1], f[2])
+            m = p.max_force
+            return (fx * m / n, fy * m / n, fz * m / n)
+        return (fx, fy, fz)
 
 
 def step_with_hand(omni: SimulatedOmni, hand: ScriptedHand, dt: float) -> DeviceSample:

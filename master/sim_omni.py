@@ -238,19 +238,15 @@ class SimulatedOmni:
         half = p.half_extents
         for _ in range(n):
             rendered = self._ramped(self._commanded)
-            fric = self._friction(self._vel)
-            vel = [
-                self._axis_step(
-                    self._pos[i], self._vel[i], hand_force[i] + rendered[i] + fric[i], half[i], h
-                )
-                for i in range(3)
-            ]
-            self._vel = (vel[0], vel[1], vel[2])
-            self._pos = (
-                self._pos[0] + h * self._vel[0],
-                self._pos[1] + h * self._vel[1],
-                self._pos[2] + h * self._vel[2],
-            )
+            pos, vel = self._pos, self._vel
+            fric = self._friction(vel)
+            # Axis by axis with constant indices: compiled, a Vec3 indexed by a loop variable
+            # is boxed into a Python tuple first.
+            vx = self._axis_step(pos[0], vel[0], hand_force[0] + rendered[0] + fric[0], half[0], h)
+            vy = self._axis_step(pos[1], vel[1], hand_force[1] + rendered[1] + fric[1], half[1], h)
+            vz = self._axis_step(pos[2], vel[2], hand_force[2] + rendered[2] + fric[2], half[2], h)
+            self._vel = (vx, vy, vz)
+            self._pos = (pos[0] + h * vx, pos[1] + h * vy, pos[2] + h * vz)
             self._applied = rendered
             self._t += h
         return self.read()
