@@ -30,6 +30,7 @@ from typing import Final
 
 MODULES: Final = (
     "common.delay_shim",
+    "common.fastmath",
     "common.lockstep",
     "common.messages",
     "common.passivity",

@@ -37,6 +37,7 @@ import dataclasses
 import math
 
 from common.config import param, validate
+from common.fastmath import finite
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -112,7 +113,7 @@ def receive(port: Port, remote_in: float) -> Port:
     restarted (a new session counts from 0): the observer is re-baselined there, keeping a
     deficit but dropping any surplus, so the restart grants no energy.
     """
-    if port.remote is None or not math.isfinite(remote_in):
+    if port.remote is None or not finite(remote_in):
         return port
     if remote_in >= port.remote:
         return Port(
@@ -140,7 +141,7 @@ def book(port: Port, power_out: float, dt: float, dissipated: float = 0.0) -> Po
     ``dissipated`` [J] is what the controller removed during the step (added to the total).
     """
     e = power_out * dt
-    if not (math.isfinite(e) and math.isfinite(dissipated)):
+    if not (finite(e) and finite(dissipated)):
         return port  # a non-finite signal is not energy: the counters stay finite
     # Port(...) and not port._replace(...): _replace is interpreted Python even when this
     # module is compiled, and took 8 % of a lockstep run (py-spy, 2026-12-20).
@@ -249,7 +250,7 @@ def impedance_step(
     p_out = dot(effort, flow)
     n2 = dot(flow, flow)
     alpha = damping(port, p_out, n2, dt, params.min_norm) if params.enabled else 0.0
-    if alpha > 0.0 and math.isfinite(limit):
+    if alpha > 0.0 and finite(limit):
         alpha = min(alpha, max_gain(effort, flow, limit))
     if alpha <= 0.0:
         return Impedance(effort, 0.0, book(port, p_out, dt))

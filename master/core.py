@@ -22,6 +22,7 @@ import math
 
 from common import passivity as pv
 from common.config import param, validate
+from common.fastmath import finite
 from master.device import DeviceSample, HapticDevice, Vec2, Vec3
 from master.force_render import ForceRenderer, ForceRenderParams
 from master.mapping import MappedCommand, MappingParams, map_sample
@@ -205,7 +206,7 @@ class MasterCore:
         """The tick period [s]: time since the last tick (nominal at the first or on a glitch)."""
         nominal = 1.0 / self.params.rate
         last, self._last_t = self._last_t, now
-        if last is None or not math.isfinite(now) or not 0.0 < now - last <= 10.0 * nominal:
+        if last is None or not finite(now) or not 0.0 < now - last <= 10.0 * nominal:
             return nominal
         return now - last
 
@@ -213,7 +214,7 @@ class MasterCore:
         """Master end of the channel: book −F_m·v_m, damp F_m (world) if W_M would go < 0."""
         out = pv.impedance_step(self.channel, self.last_force_world, vel, dt, self.params.passivity)
         self.channel, self._alpha_channel = out.port, out.coef
-        if (out.coef > 0.0 or self._damped) and math.isfinite(self._received_at):
+        if (out.coef > 0.0 or self._damped) and finite(self._received_at):
             fx, fy = out.effort
             self.renderer.update_feedback((fx, fy), self._received_at)
             self._damped = out.coef > 0.0

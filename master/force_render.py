@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from common.config import param, validate
+from common.fastmath import finite
 from master.device import ZERO3, Vec2, Vec3, finite3
 from master.mapping import world_to_device
 
@@ -110,7 +111,7 @@ class ForceRenderer:
 
         ``received_at`` is on the same (monotonic) clock as ``output``'s ``now``.
         """
-        if not math.isfinite(received_at):
+        if not finite(received_at):
             self._nonfinite += 1
             self.fault()
             self._force = ZERO3
@@ -177,7 +178,7 @@ class ForceRenderer:
         before the impulse limit and the clamp, which still bound what it returns.
         """
         p = self.params
-        if math.isfinite(now):
+        if finite(now):
             fresh = self._freshness(now)
             stale = fresh < 1.0 and self._received_at is not None
             if stale and not self._was_stale:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from common.config import param, validate
 from common.errors import ConfigError
+from common.fastmath import finite
 from master.device import DeviceSample, Vec2, Vec3, finite3
 
 
@@ -155,7 +156,7 @@ def smooth_velocity(previous: Vec3, raw: Vec3, dt: float, params: MappingParams)
     f = params.velocity_cutoff
     if f <= 0.0 or not (finite3(raw) and finite3(previous)):
         return raw
-    if not math.isfinite(dt) or dt <= 0.0:
+    if not finite(dt) or dt <= 0.0:
         return previous
     a = 1.0 - math.exp(-2.0 * math.pi * f * dt)
     return (

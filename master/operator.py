@@ -36,6 +36,7 @@ import numpy as np
 import master
 from common.config import from_mapping, param, validate
 from common.errors import ConfigError
+from common.fastmath import finite
 from master.device import DeviceSample, Vec2, Vec3
 from master.sim_omni import SimulatedOmni
 
@@ -353,7 +354,7 @@ def step_with_hand(omni: SimulatedOmni, hand: ScriptedHand, dt: float) -> Device
     The hand force and buttons are re-evaluated every servo period, so a coarse ``dt`` is
     as stable as 1 kHz stepping.
     """
-    if not math.isfinite(dt) or dt < 0.0:
+    if not finite(dt) or dt < 0.0:
         raise ValueError(f"dt = {dt!r} must be a finite non-negative time [s]")
     n = max(1, math.ceil(dt * omni.params.servo_rate - 1e-9))
     h = dt / n

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 from common.config import param, validate
+from common.fastmath import finite
 from master.device import ZERO3, DeviceSample, Vec3, finite3
 
 
@@ -228,7 +229,7 @@ class SimulatedOmni:
         hand force is held over ``dt``. Non-finite hand forces are treated as zero.
         Returns the sample at the new time.
         """
-        if not math.isfinite(dt) or dt < 0.0:
+        if not finite(dt) or dt < 0.0:
             raise ValueError(f"dt = {dt!r} must be a finite non-negative time [s]")
         if not finite3(hand_force):
             hand_force = ZERO3

@@ -20,6 +20,7 @@ import dataclasses
 import math
 
 from common.config import param, validate
+from common.fastmath import finite
 from slave.dynamics import DriveModel, PlantState
 from slave.robot import RobotParams
 
@@ -189,7 +190,7 @@ def limit_accel(
 
 def _check_finite(name: str, *values: float) -> None:
     for value in values:
-        if not math.isfinite(value):
+        if not finite(value):
             raise ValueError(f"control input {name} is not finite ({value!r})")
 
 
@@ -217,7 +218,7 @@ def control(
     # detailed checks run only then, to say which input it was.
     total = L + Ld + Ldd + tx + ty + tvx + tvy + tax + tay + fx + fy
     total += state.x + state.y + state.theta_r + state.theta_l + wr + wl
-    if not math.isfinite(total):
+    if not finite(total):
         _check_finite("L", L, Ld, Ldd)
         _check_finite("reference", tx, ty, tvx, tvy, tax, tay)
         _check_finite("force", fx, fy)

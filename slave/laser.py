@@ -95,24 +95,47 @@ class PymunkCaster:
         self._space = space._space
         self._query = _chipmunk.lib.cpSpaceSegmentQueryFirst
         self._info = _chipmunk.ffi.new("cpSegmentQueryInfo *")
-        self._filter = pymunk.ShapeFilter(mask=WORLD_CATEGORY)
+        # The filter and the ray's start as chipmunk structs, built once: passed as tuples,
+        # cffi converts them field by field on every call (a fifth of a ray's cost, ad hoc).
+        self._filter = _chipmunk.ffi.new(
+            "cpShapeFilter *", tuple(pymunk.ShapeFilter(mask=WORLD_CATEGORY))
+        )[0]
+        self._start = _chipmunk.ffi.new("cpVect *")
         self._range_max = range_max
 
     def cast(self, ox: float, oy: float, angles: FloatArray) -> FloatArray:
-        r = self._range_max
-        ex, ey = (ox + r * np.cos(angles)).tolist(), (oy + r * np.sin(angles)).tolist()
-        out = []
-        start, query, space, filt, info = (
-            (ox, oy),
-            self._query,
-            self._space,
-            self._filter,
-            self._info,
-        )
-        for x, y in zip(ex, ey, strict=True):
-            hit = query(space, start, (x, y), 0.0, filt, info)
-            out.append(info.alpha * r if hit else r)
+        ex, ey = self.ends(ox, oy, angles)
+        out = [0.0] * len(ex)
+        self.cast_range(ox, oy, ex, ey, 0, len(ex), out)
         return np.array(out)
+
+    def ends(self, ox: float, oy: float, angles: FloatArray) -> tuple[list[float], list[float]]:
+        """The far ends [m] of rays of length ``range_max`` from (ox, oy) along ``angles``."""
+        r = self._range_max
+        return (ox + r * np.cos(angles)).tolist(), (oy + r * np.sin(angles)).tolist()
+
+    def cast_range(
+        self,
+        ox: float,
+        oy: float,
+        ex: list[float],
+        ey: list[float],
+        i: int,
+        j: int,
+        out: list[float],
+    ) -> None:
+        """Cast rays ``i`` to ``j - 1`` from (ox, oy) to (ex[k], ey[k]); each range into out[k].
+
+        Plain lists in and out: :class:`slave.sweep.LaserSweep` casts a few rays a tick, and
+        the numpy calls of :meth:`cast` per call cost more than its rays (bench_instructions).
+        """
+        r = self._range_max
+        self._start.x, self._start.y = ox, oy
+        start, query, space = self._start[0], self._query, self._space
+        filt, info = self._filter, self._info
+        for k in range(i, j):
+            hit = query(space, start, (ex[k], ey[k]), 0.0, filt, info)
+            out[k] = info.alpha * r if hit else r
 
 
 class NumpyCaster:

@@ -33,10 +33,11 @@ class LaserSweep:
         self._caster = PymunkCaster(world.space, laser.params.range_max)
         self.per_tick = math.ceil(laser.params.beams / ticks)
         self.pose: Pose = (0.0, 0.0, 0.0)
-        self._ranges = np.empty(laser.params.beams)
+        self._ranges = [laser.params.range_max] * laser.params.beams
         self._noise: FloatArray | None = None
-        self._world_angles = np.empty(laser.params.beams)
-        self._origin = (0.0, 0.0)
+        self._ends_x: list[float] = []
+        self._ends_y: list[float] = []
+        self._ox = self._oy = 0.0
         self._next = laser.params.beams  # nothing in progress
 
     @property
@@ -52,8 +53,8 @@ class LaserSweep:
             angles = angles + rng.uniform(-p.angle_noise, p.angle_noise, p.beams)
             self._noise = rng.uniform(-p.range_noise, p.range_noise, p.beams)
         ox, oy, _ = self.laser.sensor_pose(x, y, phi)
-        self._origin = (ox, oy)
-        self._world_angles = phi + angles
+        self._ox, self._oy = ox, oy
+        self._ends_x, self._ends_y = self._caster.ends(ox, oy, phi + angles)
         self.pose = (x, y, phi)
         self._next = 0
 
@@ -62,14 +63,16 @@ class LaserSweep:
         i = self._next
         j = min(i + self.per_tick, self.laser.params.beams)
         if i < j:
-            self._ranges[i:j] = self._caster.cast(*self._origin, self._world_angles[i:j])
+            self._caster.cast_range(
+                self._ox, self._oy, self._ends_x, self._ends_y, i, j, self._ranges
+            )
             self._next = j
         return not self.active
 
     def result(self) -> FloatArray:
         """The finished scan's ranges [m] with noise; beams with no hit report range_max."""
         r_max = self.laser.params.range_max
-        ranges = self._ranges.copy()
+        ranges = np.array(self._ranges)
         if self._noise is None:
             return ranges
         hit = ranges < r_max
