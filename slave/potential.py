@@ -244,7 +244,6 @@ def _repulsive_sum_scalar(px: float, py: float, q: FloatArray, c: _Constants) ->
     """Pure-python twin of ``repulsive_force(...).sum(axis=0)``, faster for few particles."""
     margin, k_floor, reach, reach_sq = c.margin, c.k_floor, c.reach, c.reach_sq
     gain, gain_alpha, neg_alpha, shift = c.gain, c.gain_alpha, c.neg_alpha, c.shift
-    exp, sqrt = math.exp, math.sqrt
     fx = fy = 0.0
     for qx, qy in q.tolist():
         dx = px - qx
@@ -253,14 +252,14 @@ def _repulsive_sum_scalar(px: float, py: float, q: FloatArray, c: _Constants) ->
         if d_sq >= reach_sq:
             continue
         if d_sq > 1e-290:
-            d = sqrt(d_sq)
+            d = math.sqrt(d_sq)
             if d >= reach:
                 continue
             K = d - margin
             if K < k_floor:
                 K = k_floor
             # mag / d cannot overflow: mag is bounded by the cap and d > 1e-145.
-            s = ((gain + gain_alpha * K) * exp(neg_alpha * K) / (K * K) - shift) / d
+            s = ((gain + gain_alpha * K) * math.exp(neg_alpha * K) / (K * K) - shift) / d
             if s > 0.0:
                 fx += s * dx
                 fy += s * dy
@@ -359,7 +358,6 @@ def repulsive_force_moving(
     inv_2a = 0.5 / params.braking if params.braking > 0.0 else 0.0
     reach = c.reach + (vx * vx + vy * vy) * inv_2a
     reach_sq = reach * reach
-    exp, sqrt = math.exp, math.sqrt
     fx = fy = 0.0
     for qx, qy in particles:
         dx = px - qx
@@ -367,7 +365,7 @@ def repulsive_force_moving(
         d_sq = dx * dx + dy * dy
         if d_sq >= reach_sq:
             continue
-        d = sqrt(d_sq)
+        d = math.sqrt(d_sq)
         if d <= 1e-12:
             fx += c.floor_mag * COINCIDENT_DIRECTION[0]
             fy += c.floor_mag * COINCIDENT_DIRECTION[1]
@@ -381,7 +379,7 @@ def repulsive_force_moving(
             continue
         if K < k_floor:
             K = k_floor
-        s = ((gain + gain_alpha * K) * exp(neg_alpha * K) / (K * K) - shift) / d
+        s = ((gain + gain_alpha * K) * math.exp(neg_alpha * K) / (K * K) - shift) / d
         if s > 0.0:
             fx += s * dx
             fy += s * dy
