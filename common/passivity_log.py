@@ -32,21 +32,28 @@ class PassivityLog:
     """Every-tick extremes of the observers (feed each master tick and each feedback)."""
 
     def __init__(self) -> None:
-        self.low = {"master": math.inf, "slave": math.inf, "device": math.inf}
+        # Floats in attributes, not a dict by port name: this runs every tick, and compiled,
+        # an attribute is a C field where a dict item is a hashed look-up.
+        self.low_master = self.low_slave = self.low_device = math.inf
         self.max_device_force = 0.0
 
     def master(self, tick: MasterTick) -> None:
         """Take one master tick."""
         p = tick.passivity
         if p is not None:
-            self.low["master"] = min(self.low["master"], p.channel)
-            self.low["device"] = min(self.low["device"], p.device)
+            if p.channel < self.low_master:
+                self.low_master = p.channel
+            if p.device < self.low_device:
+                self.low_device = p.device
         f = tick.device_force
-        self.max_device_force = max(self.max_device_force, math.hypot(f[0], f[1], f[2]))
+        n = math.hypot(f[0], f[1], f[2])
+        if n > self.max_device_force:
+            self.max_device_force = n
 
     def slave(self, fb: Feedback) -> None:
         """Take one feedback the slave sent."""
-        self.low["slave"] = min(self.low["slave"], fb.energy_observed)
+        if fb.energy_observed < self.low_slave:
+            self.low_slave = fb.energy_observed
 
     @staticmethod
     def columns(tick: MasterTick | None, fb: Feedback) -> dict[str, float]:
@@ -69,7 +76,8 @@ class PassivityLog:
 
     def summary(self) -> dict[str, float]:
         """``min_E_<port>_J`` (0 if a port never ticked) and ``max_device_force_N``."""
-        out = {f"min_E_{k}_J": (v if math.isfinite(v) else 0.0) for k, v in self.low.items()}
+        low = {"master": self.low_master, "slave": self.low_slave, "device": self.low_device}
+        out = {f"min_E_{k}_J": (v if math.isfinite(v) else 0.0) for k, v in low.items()}
         out["max_device_force_N"] = self.max_device_force
         return out
 

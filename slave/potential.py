@@ -137,20 +137,26 @@ def _shifted_magnitude(K: FloatArray, c: _Constants) -> FloatArray:
 
 
 _BY_ID: dict[int, tuple[RepulsiveParams, _Constants]] = {}
+_LAST: list[tuple[RepulsiveParams, _Constants] | None] = [None]
+"""The entry of the last call (a one-item list: rebinding a module global with ``global`` is
+a store into the module dict, compiled or not)."""
 
 
 def _constants(params: RepulsiveParams) -> _Constants:
     """Constants of ``params``, cached by identity (hashing a frozen dataclass on every
     1 kHz call cost more than the look-up; the entry keeps ``params`` alive, so its id
     cannot be reused while cached)."""
+    last = _LAST[0]
+    if last is not None and last[0] is params:  # the same params as the last call: 1 kHz
+        return last[1]
     hit = _BY_ID.get(id(params))
-    if hit is not None and hit[0] is params:
-        return hit[1]
-    c = _compute_constants(params)
-    if len(_BY_ID) > 256:
-        _BY_ID.clear()
-    _BY_ID[id(params)] = (params, c)
-    return c
+    if hit is None or hit[0] is not params:
+        hit = (params, _compute_constants(params))
+        if len(_BY_ID) > 256:
+            _BY_ID.clear()
+        _BY_ID[id(params)] = hit
+    _LAST[0] = hit
+    return hit[1]
 
 
 def _compute_constants(params: RepulsiveParams) -> _Constants:
