@@ -2,11 +2,11 @@
 
 A full scan costs ≈ 1–2 ms of ray casting in the larger maps (bench/bench_laser.py), longer
 than a control period: done in one tick it would make every 100th tick overrun. The sweep
-draws the scan's noise and fixes its pose at the start, then casts ``ceil(beams / ticks)``
-rays per tick (pymunk segment queries: ≈ 10 µs a ray, cheapest for a handful of rays). The
-world is static, so the result equals an instantaneous scan at the start pose (same seed,
-same ranges as :meth:`Laser.scan` with the pymunk method); it becomes available ``ticks``
-control periods later, like the LMS200's own sweep of its mirror.
+draws the scan's noise, fixes its pose and works out the rays' far ends at the start, then
+casts ``ceil(beams / ticks)`` rays per tick (pymunk segment queries, cheapest for a handful
+of rays). The world is static, so the result equals an instantaneous scan at the start
+pose (same seed, same ranges as :meth:`Laser.scan` with the pymunk method); it becomes
+available ``ticks`` control periods later, like the LMS200's own sweep of its mirror.
 """
 
 from __future__ import annotations
