@@ -97,6 +97,7 @@ class PymunkCaster:
         self._info = _chipmunk.ffi.new("cpSegmentQueryInfo *")
         # The filter and the ray's start as chipmunk structs, built once: passed as tuples,
         # cffi converts them field by field on every call (a fifth of a ray's cost, ad hoc).
+        # ``p[0]`` of a pointer ffi.new made co-owns the struct: the filter stays allocated.
         self._filter = _chipmunk.ffi.new(
             "cpShapeFilter *", tuple(pymunk.ShapeFilter(mask=WORLD_CATEGORY))
         )[0]
