@@ -1,8 +1,11 @@
-"""Float predicates that compile to C.
+"""Float predicates that compile to C, for the per-tick code.
 
 mypyc has C primitives for ``math.isinf`` and ``math.isnan`` but not for ``math.isfinite``:
-from compiled code that one is a module attribute lookup and a generic Python call, and the
-per-tick code asks it a dozen times a tick (``python -m bench.bench_instructions --top``).
+from compiled code that one is a module attribute lookup and a generic Python call. A
+generator expression (``all(math.isfinite(c) for c in v)``) builds a generator object per
+call on top. Replacing the dozen per-tick ``math.isfinite`` calls with :func:`finite` took
+``python -m bench.bench_instructions`` on ``amroffice-tour`` from 145,848 to 139,665
+instructions a tick.
 """
 
 from __future__ import annotations
@@ -13,3 +16,13 @@ import math
 def finite(x: float) -> bool:
     """``math.isfinite(x)``: neither infinite nor NaN."""
     return not (math.isinf(x) or math.isnan(x))
+
+
+def finite3(v: tuple[float, float, float]) -> bool:
+    """Whether all three components of ``v`` are finite (written out: it runs several times
+    a tick, and a call per component would cost more than the test)."""
+    x, y, z = v
+    return not (
+        math.isnan(x) or math.isinf(x) or math.isnan(y) or math.isinf(y) or math.isnan(z)
+        or math.isinf(z)
+    )  # fmt: skip

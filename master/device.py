@@ -6,7 +6,6 @@ z up; metres, origin at the centre of the workspace. Forces are in the same fram
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -17,21 +16,6 @@ Vec3 = tuple[float, float, float]
 """A spatial vector (x, y, z)."""
 
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
-
-
-def finite3(v: Vec3) -> bool:
-    """Whether all three components of ``v`` are finite.
-
-    Written out rather than ``all(math.isfinite(c) for c in v)``, and with ``isinf`` and
-    ``isnan``: compiled, a generator expression builds a generator object per call, and
-    ``math.isfinite`` (unlike those two) is no mypyc primitive but a module attribute lookup
-    and a Python call (this runs several times a tick; ``bench.bench_instructions --top``).
-    """
-    x, y, z = v
-    return not (
-        math.isnan(x) or math.isinf(x) or math.isnan(y) or math.isinf(y) or math.isnan(z)
-        or math.isinf(z)
-    )  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,8 +21,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from common.config import param, validate
-from common.fastmath import finite
-from master.device import ZERO3, Vec2, Vec3, finite3
+from common.fastmath import finite, finite3
+from master.device import ZERO3, Vec2, Vec3
 from master.mapping import world_to_device
 
 

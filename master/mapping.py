@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 from common.config import param, validate
 from common.errors import ConfigError
-from common.fastmath import finite
-from master.device import DeviceSample, Vec2, Vec3, finite3
+from common.fastmath import finite, finite3
+from master.device import DeviceSample, Vec2, Vec3
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,8 +15,8 @@ import math
 from dataclasses import dataclass
 
 from common.config import param, validate
-from common.fastmath import finite
-from master.device import ZERO3, DeviceSample, Vec3, finite3
+from common.fastmath import finite, finite3
+from master.device import ZERO3, DeviceSample, Vec3
 
 
 @dataclass(frozen=True, slots=True)

@@ -113,18 +113,14 @@ class Observer:
 
         return on_sample
 
-    def wait_for(
-        self, pred: Callable[[], bool], timeout: float, what: str | Callable[[], str]
-    ) -> None:
-        """Wait until ``pred()`` holds (checked whenever a message arrives); ``what`` may be
-        a callable, asked at the timeout (a description of the state then, not before)."""
+    def wait_for(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+        """Wait until ``pred()`` holds (checked whenever a message arrives)."""
         deadline = time.monotonic() + timeout
         with self.cond:
             while not pred():
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    said = what() if callable(what) else what
-                    raise AssertionError(f"timed out after {timeout} s waiting for {said}")
+                    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
                 self.cond.wait(min(left, 0.1))
 
     def last_state(self) -> State:

@@ -224,16 +224,14 @@ class FakeMaster:
             st = observer.last_state()
             return st.controller == self.session_id and st.stop_reason == "deadman"
 
-        def why() -> str:
+        self.send_for(timeout, False, until=released)
+        if not released():
             st = observer.last_state()
-            return (
-                f"the slave to apply a release of session {self.session_id} (last state: "
-                f"controller {st.controller!r}, stop_reason {st.stop_reason!r}, "
+            raise AssertionError(
+                f"the slave applied no release of session {self.session_id} in {timeout} s "
+                f"(last state: controller {st.controller!r}, stop_reason {st.stop_reason!r}, "
                 f"rejects {st.rejects}; {self.seq} commands sent)"
             )
-
-        self.send_for(timeout, False, until=released)
-        observer.wait_for(released, 0.0, why)
 
     def start_stream(self, enable: bool, vel: tuple[float, float], rate: float = 500.0) -> None:
         """Keep sending in a background thread until :meth:`stop_stream`."""

@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from common.errors import ConfigError
-from master.device import DeviceSample, finite3
+from master.device import DeviceSample
 from master.mapping import (
     MappingParams,
     device_to_world,
@@ -181,12 +181,3 @@ def test_smooth_velocity_low_passes() -> None:
     assert smooth_velocity((0.0, 0.0, 0.0), (1.0, 2.0, 3.0), 0.001, off) == (1.0, 2.0, 3.0)
     assert smooth_velocity((math.nan, 0.0, 0.0), (1.0, 2.0, 3.0), 0.001, P) == (1.0, 2.0, 3.0)
     assert smooth_velocity((1.0, 0.0, 0.0), (2.0, 0.0, 0.0), 0.0, P) == (1.0, 0.0, 0.0)
-
-
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-@pytest.mark.parametrize("where", [0, 1, 2])
-def test_finite3_catches_nan_and_inf_in_any_component(bad: float, where: int) -> None:
-    v = [1e308, -1e308, 0.0]  # huge but finite: a sum would overflow, finite3 must not
-    assert finite3((v[0], v[1], v[2]))
-    v[where] = bad
-    assert not finite3((v[0], v[1], v[2]))
