@@ -164,6 +164,52 @@ def prepare_thread(*, realtime: bool = False, priority: int = 10) -> Realtime:
     return Realtime(True, tuple(notes))
 
 
+BESIDE_PRIORITY = 5
+"""SCHED_FIFO priority of the threads that run Python beside a real-time loop (below the
+loop's 10): see :class:`BesideThreads`."""
+
+
+class BesideThreads:
+    """Puts each thread that calls :meth:`join` at SCHED_FIFO :data:`BESIDE_PRIORITY`, once.
+
+    A real-time loop's threads share its GIL: a Zenoh callback or the UI bridge that holds it
+    and is then preempted by a busy neighbour (a browser drawing in software) keeps the loop
+    waiting for the GIL until the neighbour's time slice ends, whatever the loop's own
+    priority (priority inversion). At SCHED_FIFO a helper is not preempted by ordinary
+    processes, so the GIL comes back within the switch interval. Call :meth:`join` from each
+    helper thread's code (a callback: on every call, the check is a set lookup); it does
+    nothing until :meth:`enable` (the loop got SCHED_FIFO), and refusals are skipped.
+    """
+
+    def __init__(self) -> None:
+        self.enabled = False
+        self._seen: set[int] = set()
+
+    def enable(self) -> None:
+        self.enabled = True
+
+    @property
+    def note(self) -> str:
+        """What :meth:`enable` means, for the loop's set-up notes."""
+        return f"threads running Python beside it at SCHED_FIFO priority {BESIDE_PRIORITY}"
+
+    def join(self) -> None:
+        if not self.enabled:
+            return
+        tid = threading.get_native_id()
+        if tid in self._seen:
+            return
+        self._seen.add(tid)
+        with contextlib.suppress(OSError, AttributeError):
+            policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+            os.sched_setscheduler(0, policy, os.sched_param(BESIDE_PRIORITY))
+
+    @property
+    def count(self) -> int:
+        """Threads that joined so far (whether or not the kernel granted the policy)."""
+        return len(self._seen)
+
+
 _BIN_PER_S = 1e5
 """Period-error histogram resolution: 10 µs bins."""
 _BINS = 2001
@@ -338,16 +384,18 @@ class RateLoop:
 def prepare_loop(*, realtime: bool = True) -> Realtime:
     """Tune this process for a 1 kHz Python loop on the calling thread; return what it got.
 
-    - GIL switch interval 0.5 ms (default 5 ms), so Zenoh's callback threads get in between
-      ticks instead of waiting behind a busy loop;
+    - GIL switch interval 0.1 ms (default 5 ms): a thread beside the loop that holds the
+      GIL when the loop wakes hands it over within about that (docs/performance.md, "The
+      operator's machine"), and Zenoh's callback threads get in between ticks instead of
+      waiting behind a busy loop;
     - :func:`freeze_startup_objects`, so collections stay short while the loop runs;
     - :func:`prepare_thread` (timer slack; with ``realtime`` SCHED_FIFO and the CPU wake-up
       latency request).
     """
-    sys.setswitchinterval(0.0005)
+    sys.setswitchinterval(0.0001)
     freeze_startup_objects()
     rt = prepare_thread(realtime=realtime)
-    return dataclasses.replace(rt, notes=("GIL switch interval 0.5 ms", "gc frozen", *rt.notes))
+    return dataclasses.replace(rt, notes=("GIL switch interval 0.1 ms", "gc frozen", *rt.notes))
 
 
 def freeze_startup_objects() -> None:

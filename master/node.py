@@ -28,7 +28,7 @@ from common.errors import ProtocolError, TeleopError
 from common.keys import Keys, new_session_id
 from common.link import Link, ShimParams
 from common.messages import MasterStatus, Reset, ResetReply, State
-from common.rate import RateLoop, Realtime, prepare_loop
+from common.rate import BesideThreads, RateLoop, Realtime, prepare_loop
 from common.rejects import RejectCounter
 from common.signals import stopped_cleanly
 from common.zenoh_config import open_session
@@ -91,6 +91,8 @@ class MasterNode:
         )
         self.rt = Realtime(False, ())
         """What the loop's real-time set-up got (known once :meth:`run` started the loop)."""
+        self.beside = BesideThreads()
+        """The threads that run Python beside the loop (Zenoh callbacks, the UI bridge)."""
         self.phase_lock = PhaseLock(1.0 / params.rate, params.phase_lock)
         self._fb_slot: tuple[float, zenoh.Sample] | None = None
         """(arrival time, sample) of the newest feedback, set by Zenoh's thread."""
@@ -145,14 +147,17 @@ class MasterNode:
 
     # --- Zenoh callbacks: note what arrived, nothing more -----------------------------------
     def _on_feedback(self, sample: zenoh.Sample) -> None:
+        self.beside.join()
         self._fb_slot = (time.monotonic(), sample)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
+        self.beside.join()
         self._state_slot = sample
 
     def _on_scan(self, sample: zenoh.Sample) -> None:
         """Keep the scan as received, for the browser UI's process, which decodes and
         validates it (a scan's decode held the GIL for a few hundred µs)."""
+        self.beside.join()
         self.latest_scan_bytes = sample.payload.to_bytes()
 
     def _on_slave_token(self, sample: zenoh.Sample) -> None:
@@ -261,7 +266,11 @@ class MasterNode:
         status_pub: zenoh.Publisher,
     ) -> None:
         dt = 1.0 / self.params.rate
-        self.rt = rt = prepare_loop(realtime=self.realtime)
+        rt = prepare_loop(realtime=self.realtime)
+        if rt.granted:
+            self.beside.enable()
+            rt = dataclasses.replace(rt, notes=(*rt.notes, self.beside.note))
+        self.rt = rt
         log.info("loop: %s", ", ".join(rt.notes))
         if rt.refused:
             log.warning("real-time: %s", rt.refused)

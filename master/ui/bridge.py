@@ -141,6 +141,7 @@ class UiBridge:
         sent_state = sent_scan = b""
         status: dict[str, Any] = {}
         while not self._stop.is_set():
+            self.node.beside.join()
             try:
                 if self._conn.poll(min(period, 0.02)):
                     self._handle(self._conn.recv())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import re
 import signal
 import time
@@ -16,6 +17,7 @@ import zenoh
 from common import SCHEMA_VERSION, codec
 from common.keys import Keys
 from common.messages import Reset, ResetReply
+from common.rate import BESIDE_PRIORITY
 from slave.node import SlaveConfig
 from tests.integration.conftest import Observer, longest_gap, shutdown_seconds
 from tests.integration.fault_helpers import FIRST_PRESS_S, FORWARD, FakeMaster, drive_script, script
@@ -238,6 +240,46 @@ def test_delay_shim_50ms_each_way_shows_in_the_measured_rtt(
     # benchmark figure (bench/bench_link.py); 50 ms of it would be a broken shim, not a slow box.
     assert 100.0 <= p50 <= 150.0
     assert n > 1000
+
+
+def thread_priorities(pid: int) -> dict[int, tuple[int, int]]:
+    """(policy without reset-on-fork, priority) of each thread of process ``pid``."""
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            policy = os.sched_getscheduler(int(task.name)) & ~os.SCHED_RESET_ON_FORK
+            out[int(task.name)] = (policy, os.sched_getparam(int(task.name)).sched_priority)
+        except OSError:  # the thread ended meanwhile
+            pass
+    return out
+
+
+def test_the_masters_callback_threads_run_below_its_realtime_loop_not_beside_the_box(
+    procs, endpoint: str, observer: Observer, tmp_path: Path
+) -> None:
+    """A thread holding the master's GIL must not be preempted by a busy neighbour while the
+    loop waits for it (docs/performance.md): the feedback callback's thread is SCHED_FIFO
+    below the loop, wherever the loop got SCHED_FIFO."""
+    start_slave(procs, endpoint, OPEN_ROOM)
+    observer.wait_for(lambda: bool(observer.states), 20, "slave state")
+    master = start_master(procs, endpoint, drive_script(tmp_path / "still.toml", 30.0, 0.0, 0.0))
+    observer.wait_for(lambda: any(f.cmd_seq > 0 for _, f in observer.feedback[-50:]), 20, "cmds")
+    observer.wait_for(lambda: "loop: " in master.output(), 10, "the master's loop set-up line")
+    if "SCHED_FIFO refused" in master.output():
+        print("the master got no SCHED_FIFO here (not root): its helpers stay as they are")
+        assert all(p == os.SCHED_OTHER for p, _ in thread_priorities(master.p.pid).values())
+        return
+    assert "beside it at SCHED_FIFO priority" in master.output()
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:  # the callback thread joins on its next feedback
+        prios = thread_priorities(master.p.pid)
+        if (os.SCHED_FIFO, BESIDE_PRIORITY) in prios.values():
+            break
+        time.sleep(0.05)
+    print(f"master threads (policy, priority): {sorted(prios.values())}")
+    assert list(prios.values()).count((os.SCHED_FIFO, 10)) == 1  # the loop
+    assert (os.SCHED_FIFO, BESIDE_PRIORITY) in prios.values()  # its Zenoh callback thread
+    master.stop()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 from typing import Any
 
 import pytest
 
 from common.errors import ConfigError
-from common.rate import RateLoop, Realtime, prepare_thread
+from common.rate import BESIDE_PRIORITY, BesideThreads, RateLoop, Realtime, prepare_thread
 
 P = 0.001
 
@@ -245,3 +247,52 @@ def test_shift_beyond_half_a_period_is_refused() -> None:
     loop = make(FakeTime())
     with pytest.raises(ConfigError):
         loop.shift(0.6 * P)
+
+
+def _policy_in_thread(beside: BesideThreads, calls: int = 2) -> int:
+    """The scheduling policy of a fresh thread after ``calls`` × ``beside.join()``."""
+    got: list[int] = []
+
+    def run() -> None:
+        for _ in range(calls):
+            beside.join()
+        got.append(os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0))
+
+    worker = threading.Thread(target=run)
+    worker.start()
+    worker.join(timeout=5.0)
+    (policy,) = got
+    return policy
+
+
+def _fifo_allowed() -> bool:
+    """Whether this process may put a thread at SCHED_FIFO (root or CAP_SYS_NICE)."""
+    ok: list[bool] = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            ok.append(True)
+        except OSError:
+            ok.append(False)
+
+    worker = threading.Thread(target=probe)
+    worker.start()
+    worker.join(timeout=5.0)
+    return ok[0]
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="thread scheduling policies are Linux's")
+def test_threads_beside_a_realtime_loop_join_sched_fifo_below_it_once_enabled() -> None:
+    beside = BesideThreads()
+    assert _policy_in_thread(beside) == os.SCHED_OTHER  # not enabled: nothing changes
+    assert beside.count == 0
+    beside.enable()
+    policy = _policy_in_thread(beside)
+    assert beside.count == 1  # a thread joins once, however often it calls
+    if _fifo_allowed():
+        assert policy == os.SCHED_FIFO
+        assert BESIDE_PRIORITY < 10  # below the loop's own priority (prepare_thread)
+    else:  # refused without privilege: skipped quietly, the thread keeps its policy
+        print("SCHED_FIFO not permitted here: checked that a refusal changes nothing")
+        assert policy == os.SCHED_OTHER
