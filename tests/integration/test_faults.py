@@ -935,19 +935,21 @@ def test_clean_shutdown_under_load_20_times_exits_fast_and_sends_zero_last(
     path = drive_script(tmp_path / "long.toml", 60.0, 0.0, 0.5)
     exits: list[float] = []
     for round_ in range(10):
-        pairs = []
-        for k in range(2):
+        # both slaves start at once, then both masters: the pairs' start-ups overlap
+        slaves = []
+        for _ in range(2):
             ep = f"tcp/127.0.0.1:{free_port()}"
-            slave = start_slave(procs, ep)
-            obs = FaultObserver(ep)
-            # the master's scripted release (0.3 s) must reach a live slave: under load the
-            # slave's start-up outlasted it and the held button never made an enable edge
-            obs.wait_for(functools.partial(has_state, obs), 30, "slave state")
-            master = start_master(
-                procs, ep, path, obs, zenoh_file=tmp_path / f"m{round_}-{k}.json5"
-            )
-            pairs.append((slave, master, obs))
+            slaves.append((ep, start_slave(procs, ep), FaultObserver(ep)))
         try:
+            pairs = []
+            for k, (ep, slave, obs) in enumerate(slaves):
+                # the master's scripted release (0.3 s) must reach a live slave: under load
+                # the slave's start-up outlasted it and the held button never made an edge
+                obs.wait_for(functools.partial(has_state, obs), 30, "slave state")
+                master = start_master(
+                    procs, ep, path, obs, zenoh_file=tmp_path / f"m{round_}-{k}.json5"
+                )
+                pairs.append((slave, master, obs))
             for _, _, obs in pairs:
                 obs.wait_for(functools.partial(pair_driving, obs), 40, "driving")
             for slave, master, obs in pairs:
@@ -967,7 +969,7 @@ def test_clean_shutdown_under_load_20_times_exits_fast_and_sends_zero_last(
                 assert obs.feedback[-1][1].force == (0.0, 0.0)
                 assert obs.last_state().mode == "stopped"
         finally:
-            for _, _, obs in pairs:
+            for _, _, obs in slaves:
                 obs.close()
     print(f"20 + 20 shutdowns: exit p50 {np.median(exits):.2f} s, max {max(exits):.2f} s")
 
