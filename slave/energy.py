@@ -84,7 +84,7 @@ class TickEnergy:
     end: Point
     """after the plant step, before a contact stall"""
     stalled: Point
-    """after the stall (== ``end`` without contact)"""
+    """after the stall (``end`` itself, the same object, without contact)"""
     v_s: Vec2
     """ŷ̇ as received (zero while disabled) [m/s]"""
     delta: Vec2
@@ -309,7 +309,7 @@ def book(
     contact = 0.0
     u_o_next, f_next = u_o1, (fx1, fy1)
     u_v_next, u_g_next = tick.u_v_end, u_g1
-    if s2 != s1:
+    if s2 is not s1:  # stalled by a contact (the caller passes ``end`` itself otherwise)
         u_o2, fx2, fy2 = repulsive_energy(s2.y[0], s2.y[1], tick.particles, rep)
         u_g2 = attractive_energy(s2.y, tick.goal, att)
         h_stalled = _storage_pd(g, w, s2.yd, pos1, s2.y) + u_o2 + tick.u_v_stalled + u_g2

@@ -158,6 +158,8 @@ class SimRobot:
         self.world = world
         self.params = params
         self.model = DriveModel.from_params(params.robot)
+        self.gains = en.Gains.of(params.control)
+        """m_v, K, B of the closed loop, for the energy ledger"""
         self.laser = Laser(world, params.laser, params.robot.laser_offset)
         self.rng = np.random.default_rng(seed)
         self.goal = goal
@@ -396,7 +398,7 @@ class SimRobot:
         start = en.point(self.state, self.look, self.model)
         args = (
             start, self.target, self.particle_list, p.repulsive, self._u_v(start), self.goal,
-            p.attractive, en.Gains.of(p.control),
+            p.attractive, self.gains,
         )  # fmt: skip
         self.ledger = en.initial(*args) if self.ledger is None else en.rebase(self.ledger, *args)
 
@@ -418,8 +420,14 @@ class SimRobot:
         assert self.ledger is not None
         p = self.params
         end = en.point(integrated, self.look, self.model)
-        stalled = en.point(self.state, self.look, self.model) if self.state != integrated else end
-        u_v = (self._u_v(start), self._u_v(end), self._u_v(stalled))
+        # a contact stall is a new state (step); without one the plant's state is the step's
+        u_v_end = self._u_v(end)
+        if self.state is integrated:
+            stalled, u_v_stalled = end, u_v_end
+        else:
+            stalled = en.point(self.state, self.look, self.model)
+            u_v_stalled = self._u_v(stalled)
+        u_v = (self._u_v(start), u_v_end, u_v_stalled)
         l_flow = (vel[0] - flow[0], vel[1] - flow[1]) if enabled else (0.0, 0.0)
         tick = en.TickEnergy(
             enabled, start, end, stalled, v_s, (flow[0] - v_s[0], flow[1] - v_s[1]), l_flow,
@@ -427,7 +435,7 @@ class SimRobot:
             self.goal, out,
         )  # fmt: skip
         self.ledger = ledger = en.book(
-            self.ledger, tick, p.repulsive, p.attractive, en.Gains.of(p.control), self.model,
+            self.ledger, tick, p.repulsive, p.attractive, self.gains, self.model,
             p.dt,
         )  # fmt: skip
         self.end = ce.settle(
