@@ -36,6 +36,7 @@ MODULES: Final = (
     "common.passivity",
     "common.passivity_control",
     "common.world.grid",
+    "common.world.robot",
     "lab.passivity_log",
     "master.core",
     "master.device",

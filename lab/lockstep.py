@@ -32,6 +32,7 @@ import math
 import sys
 import time
 from collections.abc import Callable
+from math import hypot
 from pathlib import Path
 from typing import Any, Final, NamedTuple
 
@@ -132,12 +133,12 @@ class GoalTracker:
 
     def distance(self, x: float, y: float) -> float:
         g = self.current or (self.goals[-1] if self.goals else None)
-        return math.nan if g is None else math.hypot(x - g.xy[0], y - g.xy[1])
+        return math.nan if g is None else hypot(x - g.xy[0], y - g.xy[1])
 
     def update(self, t: float, x: float, y: float) -> Goal | None:
         """The goal reached at ``t`` by P0 at (x, y), if any."""
         g = self.current
-        if g is not None and math.hypot(x - g.xy[0], y - g.xy[1]) <= g.radius:
+        if g is not None and hypot(x - g.xy[0], y - g.xy[1]) <= g.radius:
             self.reached.append(t)
             return g
         return None

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from math import hypot
 from typing import Final, NamedTuple
 
 from common.messages import Feedback
@@ -46,7 +47,7 @@ class PassivityLog:
             if p.device < self.low_device:
                 self.low_device = p.device
         f = tick.device_force
-        n = math.hypot(f[0], f[1], f[2])
+        n = hypot(f[0], f[1], f[2])
         if n > self.max_device_force:
             self.max_device_force = n
 

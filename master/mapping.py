@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from math import hypot
 
 from common.config import param, validate
 from common.errors import ConfigError
@@ -95,7 +96,7 @@ def shaped_displacement(d: Vec2, d_dot: Vec2, params: MappingParams) -> tuple[Ve
     dead-zone edge and the stroke (0 inside, x_M beyond), along ``d``; and its exact time
     derivative.
     """
-    r = math.hypot(d[0], d[1])
+    r = hypot(d[0], d[1])
     dz, x_max = params.dead_zone, params.stroke
     if r <= dz:
         return (0.0, 0.0), (0.0, 0.0)
@@ -113,12 +114,12 @@ def shaped_displacement(d: Vec2, d_dot: Vec2, params: MappingParams) -> tuple[Ve
 
 def look_ahead(d: Vec2, params: MappingParams) -> float:
     """Eq. (19): ``L = α_x·x_m + β·x_M`` [m], ``x_m = min(|d|, x_M)``."""
-    x_m = min(math.hypot(d[0], d[1]), params.stroke)
+    x_m = min(hypot(d[0], d[1]), params.stroke)
     return params.alpha_x * x_m + params.beta * params.stroke
 
 
 def _clip_norm(v: Vec2, limit: float) -> Vec2:
-    n = math.hypot(v[0], v[1])
+    n = hypot(v[0], v[1])
     if n > limit:
         return (v[0] * limit / n, v[1] * limit / n)
     return v

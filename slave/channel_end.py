@@ -21,7 +21,7 @@ channel counter plus what the tank reflected to the master. World frame; SI unit
 from __future__ import annotations
 
 import dataclasses
-import math
+from math import hypot
 
 from common import passivity_control as pcl
 from common.passivity import TWO_PORT, PassivityParams, Port, book, receive
@@ -85,7 +85,7 @@ def step(
     flow = (out.flow[0], out.flow[1])
     delta = (flow[0] - v_s[0], flow[1] - v_s[1]) if enabled else (0.0, 0.0)
     ddx, ddy = (delta[0] - end.delta[0]) / dt, (delta[1] - end.delta[1]) / dt
-    n = math.hypot(ddx, ddy)
+    n = hypot(ddx, ddy)
     if n > params.feedforward_limit:  # a step of the flow: the ledger books the rest
         ddx, ddy = ddx * params.feedforward_limit / n, ddy * params.feedforward_limit / n
     nxt = SlaveChannel(out.port, memory, delta, end.tank)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from math import hypot
 
 from slave.control import ControlOutput, ControlParams, Lookahead
 from slave.dynamics import DriveModel, PlantState
@@ -350,6 +351,6 @@ def _cut(out: ControlOutput, s0: Point, model: DriveModel) -> Vec2:
     dv = 0.5 * model.r * (dr + dl)
     dw = model.c * (dr - dl)
     # L ω̇ e_φ⊥ with L = |y − P0|
-    L = math.hypot(s0.y[0] - s0.p0[0], s0.y[1] - s0.p0[1])
+    L = hypot(s0.y[0] - s0.p0[0], s0.y[1] - s0.p0[1])
     cp, sp = s0.e
     return dv * cp - L * dw * sp, dv * sp + L * dw * cp

@@ -17,6 +17,7 @@ joules. Pure: no I/O, no numpy in the per-tick paths.
 from __future__ import annotations
 
 import math
+from math import hypot
 
 from slave.potential import (
     COINCIDENT_DIRECTION,
@@ -71,7 +72,7 @@ def attractive_energy(p: Vec2, goal: Vec2 | None, params: AttractiveParams) -> f
     """U_w [J] of eq. (15) with its quadratic core at ``p`` [m]; 0 without a goal."""
     if goal is None:
         return 0.0
-    dist = math.hypot(p[0] - goal[0], p[1] - goal[1])
+    dist = hypot(p[0] - goal[0], p[1] - goal[1])
     if dist < params.radius:
         return 0.5 * params.gain / params.radius * dist * dist
     return params.gain * (dist - 0.5 * params.radius)

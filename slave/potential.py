@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from math import hypot
 
 import numpy as np
 import numpy.typing as npt
@@ -270,7 +271,7 @@ def _repulsive_sum_scalar(px: float, py: float, q: FloatArray, c: _Constants) ->
                 fx += s * dx
                 fy += s * dy
         else:  # on or within 1e-145 m of the particle: deep inside the floor
-            d = math.hypot(dx, dy)  # exact for subnormal offsets, unlike sqrt(d_sq)
+            d = hypot(dx, dy)  # exact for subnormal offsets, unlike sqrt(d_sq)
             ux, uy = (dx / d, dy / d) if d > 0.0 else COINCIDENT_DIRECTION
             fx += c.floor_mag * ux
             fy += c.floor_mag * uy
@@ -323,7 +324,7 @@ def attractive_force(
     if goal is None:
         return np.zeros(2)
     e = np.asarray(point, dtype=np.float64) - np.asarray(goal, dtype=np.float64)
-    dist = math.hypot(float(e[0]), float(e[1]))
+    dist = hypot(float(e[0]), float(e[1]))
     if dist < params.radius:
         return -(params.gain / params.radius) * e
     return -params.gain * (e / dist)
@@ -336,7 +337,7 @@ def attractive_potential(
     if goal is None:
         return 0.0
     e = np.asarray(point, dtype=np.float64) - np.asarray(goal, dtype=np.float64)
-    dist = math.hypot(float(e[0]), float(e[1]))
+    dist = hypot(float(e[0]), float(e[1]))
     if dist < params.radius:
         return 0.5 * params.gain / params.radius * dist * dist
     return params.gain * (dist - 0.5 * params.radius)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from math import atan2
 
 import numpy as np
 
@@ -226,7 +227,7 @@ class SimRobot:
 
     def pose(self) -> Pose:
         phi = self.state.heading(self.model)
-        return self.state.x, self.state.y, math.atan2(math.sin(phi), math.cos(phi))
+        return self.state.x, self.state.y, atan2(math.sin(phi), math.cos(phi))
 
     def _scan(self) -> None:
         """Take a whole scan now (at reset)."""
@@ -275,10 +276,10 @@ class SimRobot:
         new_scan = False
         if self.ticks % self.laser_ticks == 0 and self.ticks > 0:
             if p.laser_sweep_ticks == 1:
-                self._scan_whole(state.x, state.y, math.atan2(sp, cp))
+                self._scan_whole(state.x, state.y, atan2(sp, cp))
                 new_scan = True
             else:
-                self.sweep.start(state.x, state.y, math.atan2(sp, cp), self.rng)
+                self.sweep.start(state.x, state.y, atan2(sp, cp), self.rng)
         if self.sweep.active and self.sweep.advance():
             self._scan_done()
             new_scan = True
@@ -349,7 +350,7 @@ class SimRobot:
         look = look_next
         self.ticks += 1
         self.t = self.ticks * dt
-        heading = math.atan2(math.sin(nphi), math.cos(nphi))
+        heading = atan2(math.sin(nphi), math.cos(nphi))
         if self.ticks % p.clearance_every == 0 or contact:
             self.last_clearance = 0.0 if contact else self.world.clearance(nxt.x, nxt.y, heading)
             if self.last_clearance < self.min_clearance:
@@ -388,7 +389,7 @@ class SimRobot:
         """U_v [J] of the virtual obstacle with the robot at ``at``."""
         if not self.params.use_virtual_obstacle:
             return 0.0
-        phi = math.atan2(at.e[1], at.e[0])
+        phi = atan2(at.e[1], at.e[0])
         return vo.potential(self.vobs, at.p0, phi, self.params.virtual_obstacle)
 
     def _ledger_reset(self) -> None:

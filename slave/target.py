@@ -10,7 +10,7 @@ feed-forward would keep pulling on y with a target velocity that ŷ does not hav
 from __future__ import annotations
 
 import dataclasses
-import math
+from math import hypot
 
 from common.config import param, validate
 from slave.control import Reference
@@ -68,7 +68,7 @@ def step(
     px, py = target.ref.pos
     nx, ny = px + vel[0] * dt, py + vel[1] * dt
     ex, ey = nx - y[0], ny - y[1]
-    dist = math.hypot(ex, ey)
+    dist = hypot(ex, ey)
     if dist <= params.leash:
         return TargetState(Reference((nx, ny), vel, acc), taut=False)
     axis = (ex / dist, ey / dist)

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from math import hypot
 
 from common.config import param, validate
 from slave.field_energy import repulsive_energy_1d
@@ -128,7 +129,7 @@ class VirtualObstacleOutput:
 def forwardness(vel: Vec2, phi: float, params: VirtualObstacleParams) -> float:
     """s ∈ (−1, 1): the command's forward component in the robot frame, normalised."""
     along = vel[0] * math.cos(phi) + vel[1] * math.sin(phi)
-    return along / (math.hypot(vel[0], vel[1]) + params.speed_epsilon)
+    return along / (hypot(vel[0], vel[1]) + params.speed_epsilon)
 
 
 def initial(p0: Vec2, phi: float, params: VirtualObstacleParams) -> VirtualObstacleState:

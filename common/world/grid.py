@@ -7,6 +7,7 @@ route planner searches it (master/sim/route.py).
 from __future__ import annotations
 
 import math
+from math import hypot
 from typing import Any
 
 import numpy as np
@@ -136,7 +137,7 @@ class DistanceGrid:
         i = int((y - self.y0) / c + 0.5)
         if not (0 <= i < self.ny and 0 <= j < self.nx):
             return None
-        return float(self.values.item(i, j)), math.hypot(x - self.x0 - j * c, y - self.y0 - i * c)
+        return float(self.values.item(i, j)), hypot(x - self.x0 - j * c, y - self.y0 - i * c)
 
     def bilinear(self, x: FloatArray, y: FloatArray) -> FloatArray:
         """Bilinear interpolation of the node values at points (x, y) [m], clamped to the grid."""

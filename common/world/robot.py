@@ -6,7 +6,7 @@ All lengths in m, masses in kg, inertias in kg·m², speeds in m/s and rad/s.
 from __future__ import annotations
 
 import dataclasses
-import math
+from math import hypot
 
 from common.config import param, validate
 
@@ -78,4 +78,4 @@ class RobotParams:
     @property
     def bounding_radius(self) -> float:
         """Radius of the circle about P0 that holds the whole body [m]."""
-        return max(math.hypot(x, y) for x, y in self.footprint)
+        return max(hypot(x, y) for x, y in self.footprint)

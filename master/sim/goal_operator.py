@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
+from math import atan2, hypot
 
 import numpy as np
 
@@ -63,7 +64,7 @@ class SeekParams:
 
 
 def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
+    return atan2(math.sin(a), math.cos(a))
 
 
 def steer(
@@ -80,12 +81,12 @@ def steer(
     s = max(s, progress)
     cx, cy = route.at(s + params.lookahead)
     gx, gy = route.goal
-    direction = math.atan2(cy - y, cx - x)
-    if math.hypot(cx - x, cy - y) < 1e-6:
+    direction = atan2(cy - y, cx - x)
+    if hypot(cx - x, cy - y) < 1e-6:
         return (0.0, 0.0), s
     speed = params.cruise_speed
     if final:
-        remaining = max(route.length - s, math.hypot(gx - x, gy - y))
+        remaining = max(route.length - s, hypot(gx - x, gy - y))
         speed *= min(1.0, remaining / params.slow_radius)
     speed = max(speed, params.min_speed)
     off = _wrap(direction - phi)
@@ -104,7 +105,7 @@ def stylus_for(velocity: Vec2, mapping: MappingParams) -> Vec2:
     Inverts the dead-zone shaping of :func:`master.mapping.shaped_displacement`; a speed of
     0 gives the centre.
     """
-    v = math.hypot(velocity[0], velocity[1])
+    v = hypot(velocity[0], velocity[1])
     if v <= 0.0:
         return (0.0, 0.0)
     d_eff = min(v / mapping.k_v, mapping.stroke)
@@ -174,7 +175,7 @@ class GoalHand(ScriptedHand):
         radius = self.radii[self.leg]
         s, _ = route.project((pose[0], pose[1]), self.progress - 0.5, self.progress + 2.0)
         self.progress = max(self.progress, s)
-        near = math.hypot(pose[0] - gx, pose[1] - gy) <= self.seek.reach_fraction * radius
+        near = hypot(pose[0] - gx, pose[1] - gy) <= self.seek.reach_fraction * radius
         if near and self.progress >= route.length - 2.0 * radius:
             self.reached_at.append(t)
             self.leg += 1

@@ -15,6 +15,7 @@ import bisect
 import dataclasses
 import math
 from collections.abc import Sequence
+from math import hypot
 
 import numpy as np
 from numpy.typing import NDArray
@@ -125,7 +126,7 @@ class Route:
             len2 = ex * ex + ey * ey
             f = ((qx - ax) * ex + (qy - ay) * ey) / len2 if len2 > 0.0 else 0.0
             f = 0.0 if f < 0.0 else 1.0 if f > 1.0 else f
-            d = math.hypot(ax + f * ex - qx, ay + f * ey - qy)
+            d = hypot(ax + f * ex - qx, ay + f * ey - qy)
             if j == lo or d < best_d:  # the first nearest, as numpy's argmin
                 best_d, best_s = d, arc[j] + f * math.sqrt(len2)
         return min(max(best_s, s_lo), s_hi), best_d
@@ -157,7 +158,7 @@ class _Graph:
             a = (slice(i0, i1), slice(j0, j1))
             b = (slice(i0 + di, i1 + di), slice(j0 + dj, j1 + dj))
             ok = free[a] & free[b]
-            w = 0.5 * (cost[a] + cost[b]) * self.h * math.hypot(di, dj)
+            w = 0.5 * (cost[a] + cost[b]) * self.h * hypot(di, dj)
             rows.append(index[a][ok])
             cols.append(index[b][ok])
             vals.append(w[ok])
