@@ -21,6 +21,7 @@ import itertools
 import json
 import logging
 import math
+import re
 import sys
 import typing
 from collections import Counter
@@ -44,6 +45,8 @@ log = logging.getLogger(__name__)
 
 MCAP_NAME: Final = "run.mcap"
 CSV_NAME: Final = "signals.csv"
+_PLAIN: Final = re.compile(r"[^,\"\r\n]*")
+"""A CSV cell the csv module writes as it is (no delimiter, quote or line break)."""
 SUMMARY_NAME: Final = "summary.json"
 EVENTS: Final = "/events"
 TOPICS: Final[dict[str, type[Message]]] = {
@@ -327,18 +330,23 @@ class Recorder:
             t, x, y, phi, *msg.speed, msg.L, *msg.ref_point, *msg.target, *msg.force, *fo, *fv,
             *dev, msg.min_clearance,
         )  # fmt: skip
-        # The csv module writes a float with repr (the shortest round-trip form) and an int or
-        # str with str; float() first also makes a numpy scalar, or an int where a float is
-        # meant, a float (one text for one value, compiled or not).
-        self._rows.writerow(
-            [
-                *map(float, floats),
-                int(msg.contacts),
-                str(msg.mode),
-                1 if msg.locked else 0,
-                *[float(extra.get(k, _NAN)) for k in self._extra_keys],
-            ]
-        )
+        # The text the csv module would write, without its per-character scan of each field
+        # (most of a row's cost): a float as repr (the shortest round-trip form), an int as
+        # str; float() first also makes a numpy scalar, or an int where a float is meant, a
+        # float (one text for one value, compiled or not). Only ``mode`` could need quoting;
+        # a mode with a delimiter, quote or line break goes through the csv module.
+        mode = str(msg.mode)
+        cells = [
+            *map(repr, map(float, floats)),
+            str(int(msg.contacts)),
+            mode,
+            "1" if msg.locked else "0",
+            *[repr(float(extra.get(k, _NAN))) for k in self._extra_keys],
+        ]
+        if _PLAIN.fullmatch(mode):
+            self._csv.write(",".join(cells) + "\n")
+        else:
+            self._rows.writerow(cells)
 
     def _update(self, t: float, msg: State, dev: Vec2 | None) -> None:
         x, y = float(msg.pose[0]), float(msg.pose[1])

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import math
 from pathlib import Path
@@ -282,6 +283,34 @@ def test_late_extra_keys_and_missing_ones(tmp_path: Path) -> None:
     with open(tmp_path / CSV_NAME, newline="") as f:
         rows = list(csv.DictReader(f))
     assert "E_slave" not in rows[0] and rows[1]["E_master"] == "nan"
+
+
+def test_csv_rows_are_the_csv_modules_text_also_for_a_mode_that_needs_quoting(
+    tmp_path: Path,
+) -> None:
+    """The recorder writes rows without the csv module where nothing needs quoting: the text
+    must be what the module writes, and a mode that does need it must still be quoted."""
+    states = [
+        dataclasses.replace(STATE, stamp=0.5, pose=(0.1, -2.937, 1e-17), contacts=3),
+        dataclasses.replace(STATE, mode='odd, "quoted"\nmode', locked=True),
+    ]
+    with Recorder(tmp_path, {}) as rec:
+        for k, st in enumerate(states):
+            rec.state(0.02 * k, st, device_force=(math.nan, 2.5), extra={"E_slave": 1 / 3})
+    text = (tmp_path / CSV_NAME).read_text()
+    with open(tmp_path / CSV_NAME, newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[2][CSV_COLUMNS.index("mode")] == 'odd, "quoted"\nmode'
+    # the csv module's text of the same typed values: floats (repr), two ints, the mode
+    expected = io.StringIO()
+    writer = csv.writer(expected, lineterminator="\n")
+    writer.writerow(rows[0])
+    for row in rows[1:]:
+        writer.writerow(
+            [c if name == "mode" else int(c) if name in ("contacts", "locked") else float(c)
+             for name, c in zip(rows[0], row, strict=True)]
+        )  # fmt: skip
+    assert text == expected.getvalue()
 
 
 def test_non_finite_values_are_recorded_as_null(tmp_path: Path) -> None:
