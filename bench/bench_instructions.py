@@ -1,6 +1,6 @@
 """Instructions per control tick of the lockstep runner, counted by valgrind (box-independent).
 
-Usage: python -m bench.bench_instructions [--scenario NAME] [--seconds S] [--top N]
+Usage: python -m bench.bench_instructions [--scenario NAME] [--seconds S] [--top N] [--self N]
 
 The real-time factor of ``bench.bench_scenarios`` moves 2-5x from one day to another on the
 same kind of VM (its reference loop shows it), which drowns a 10 % change. Instructions do not
@@ -14,6 +14,8 @@ share of a tick is the count and which the box.
 
 With ``--top N`` it also lists the N compiled functions that cost the most per tick (inclusive:
 with what they call), from ``callgrind_annotate`` of the same two runs, differenced the same way.
+With ``--self N`` it lists the N functions of any kind (CPython's float boxing, numpy,
+chipmunk, the compiled ones) that cost the most per tick by themselves (exclusive).
 
 Takes 2-6 minutes on the 2-core VM (callgrind runs code ~50x slower). Needs valgrind (Debian
 package ``valgrind``; not needed by the tests, so ``make system-deps`` does not install it).
@@ -42,6 +44,8 @@ DT = 1e-3
 COLLECTED = re.compile(r"Collected\s*:\s*(\d+)")
 ANNOTATED = re.compile(r"^\s*([\d,]+) \([\s\d.]+%\)\s+\S*?:(CPyDef_\w+)")
 """A ``callgrind_annotate --inclusive=yes`` line of a compiled (mypyc) function."""
+ANY = re.compile(r"^\s*([\d,]+) \([\s\d.]+%\)\s+(\S+)")
+"""A ``callgrind_annotate`` line of any function (``file:function``)."""
 
 
 def child(name: str, seconds: float) -> None:
@@ -84,21 +88,34 @@ def collected(proc: subprocess.Popen[str], what: str) -> tuple[int, int]:
     return int(match.group(1)), int(ticks.group(1))
 
 
-def inclusive(out_file: Path) -> dict[str, int]:
-    """Inclusive instructions of each compiled function in a callgrind output file."""
+def inclusive(out_file: Path, exclusive: bool = False) -> dict[str, int]:
+    """Inclusive instructions of each compiled function in a callgrind output file; with
+    ``exclusive``, each function's own instructions, every function (not only compiled)."""
+    flags = ["--auto=no"] if exclusive else ["--inclusive=yes"]
     text = subprocess.run(
-        ["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(out_file)],
+        ["callgrind_annotate", *flags, "--threshold=100", str(out_file)],
         capture_output=True,
         text=True,
         check=True,
     ).stdout
     costs: dict[str, int] = {}
     for line in text.splitlines():
-        match = ANNOTATED.match(line)
+        match = (ANY if exclusive else ANNOTATED).match(line)
         if match:
-            name = match.group(2)
+            name = match.group(2).rsplit(":", 1)[-1]
+            if name == "PROGRAM":  # the header's total, not a function
+                continue
             costs[name] = costs.get(name, 0) + int(match.group(1).replace(",", ""))
     return costs
+
+
+def per_tick(
+    out_dir: Path, seconds: float, extra: int, n: int, exclusive: bool
+) -> list[tuple[float, str]]:
+    """The ``n`` costliest functions per tick: the long run's costs less the short run's."""
+    short = inclusive(out_dir / f"callgrind.{BASE_S:g}.out", exclusive)
+    long = inclusive(out_dir / f"callgrind.{BASE_S + seconds:g}.out", exclusive)
+    return sorted(((c - short.get(f, 0)) / extra, f) for f, c in long.items())[::-1][:n]
 
 
 def readable(symbol: str) -> str:
@@ -130,6 +147,13 @@ def main() -> None:
     parser.add_argument(
         "--top", type=int, default=0, metavar="N", help="also list the N costliest functions"
     )
+    parser.add_argument(
+        "--self",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also list the N functions of any kind costliest by themselves (exclusive)",
+    )
     parser.add_argument("--child", metavar="NAME", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -153,21 +177,21 @@ def main() -> None:
         ir_long, ticks_long = collected(long, f"{BASE_S + args.seconds:g} s")
         took = time.perf_counter() - t0
         extra = ticks_long - ticks_short
-        if args.top > 0:
-            short_costs = inclusive(Path(tmp) / f"callgrind.{BASE_S:g}.out")
-            long_costs = inclusive(Path(tmp) / f"callgrind.{BASE_S + args.seconds:g}.out")
-            top = sorted(((c - short_costs.get(f, 0)) / extra, f) for f, c in long_costs.items())[
-                ::-1
-            ][: args.top]
-    per_tick = (ir_long - ir_short) / extra
+        top = per_tick(Path(tmp), args.seconds, extra, args.top, False) if args.top else []
+        own = per_tick(Path(tmp), args.seconds, extra, args.self, True) if args.self else []
+    count = (ir_long - ir_short) / extra
     print(f"  {ir_short:,} and {ir_long:,} instructions ({took:.0f} s under callgrind)")
-    print(f"  {per_tick:,.0f} instructions per 1 ms control tick")
-    if args.top > 0:
+    print(f"  {count:,.0f} instructions per 1 ms control tick")
+    if top:
         print("  costliest compiled functions, instructions per tick with what they call:")
         for cost, symbol in top:
-            print(f"    {cost:10,.0f}  {100.0 * cost / per_tick:5.1f} %  {readable(symbol)}")
+            print(f"    {cost:10,.0f}  {100.0 * cost / count:5.1f} %  {readable(symbol)}")
+    if own:
+        print("  costliest functions by themselves (exclusive), instructions per tick:")
+        for cost, symbol in own:
+            print(f"    {cost:10,.0f}  {100.0 * cost / count:5.1f} %  {readable(symbol)}")
     us = native_us_per_tick(args.scenario, args.seconds)
-    rate = per_tick / us
+    rate = count / us
     print(
         f"  natively now: {us:.0f} us per tick, i.e. this box retires {rate:,.0f} instructions "
         f"per us; 20x real time (50 us a tick) needs {50.0 * rate:,.0f} per tick at that rate"
