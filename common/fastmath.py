@@ -3,9 +3,8 @@
 mypyc has C primitives for ``math.isinf`` and ``math.isnan`` but not for ``math.isfinite``:
 from compiled code that one is a module attribute lookup and a generic Python call. A
 generator expression (``all(math.isfinite(c) for c in v)``) builds a generator object per
-call on top. Replacing the dozen per-tick ``math.isfinite`` calls with :func:`finite` took
-``python -m bench.bench_instructions`` on ``amroffice-tour`` from 145,848 to 139,665
-instructions a tick.
+call on top. The per-tick code calls :func:`finite` instead (what it saved:
+docs/scenarios.md, "Where it stood (2026-12-21, session 13)").
 """
 
 from __future__ import annotations

@@ -163,7 +163,7 @@ def book(port: Port, power_out: float, dt: float, dissipated: float = 0.0) -> Po
     if not (finite(e) and finite(dissipated)):
         return port  # a non-finite signal is not energy: the counters stay finite
     # Port(...) and not port._replace(...): _replace is interpreted Python even when this
-    # module is compiled, and took 8 % of a lockstep run (py-spy, 2026-12-20).
+    # module is compiled (docs/scenarios.md).
     if e >= 0.0:
         return Port(
             port.energy_in,
@@ -208,10 +208,8 @@ def damping(port: Port, power_out: float, norm2: float, dt: float, min_norm: flo
 def dot(a: tuple[float, ...], b: tuple[float, ...]) -> float:
     """Dot product of two equal-length vectors (ValueError if their lengths differ)."""
     # An index loop, not zip(..., strict=True): compiled, a call with a keyword argument goes
-    # through the generic call path: dot's inclusive instructions a tick went 22.5k -> 5.6k
-    # (the callgrind differencing of bench_instructions, done by hand before it had --top;
-    # --top printed the 5.6k). Tuples, not any Sequence: compiled, an item of a tuple is read
-    # in C, an item of a Sequence through the generic protocol.
+    # through the generic call path. Tuples, not any Sequence: compiled, an item of a tuple
+    # is read in C, an item of a Sequence through the generic protocol (docs/scenarios.md).
     n = len(a)
     if len(b) != n:
         raise ValueError(f"dot of vectors of lengths {n} and {len(b)}")

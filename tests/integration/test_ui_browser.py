@@ -628,6 +628,12 @@ def test_estop_stops_the_robot_within_200_ms_and_latches_until_reset(
         screenshot(p1.page, "ui_estop")
     finally:
         p1.page.mouse.up()
+    # The onlooker's part is done: closed, its page no longer competes with the operator's
+    # for the CPU (a second software-WebGL page on a busy 2-core box starved the operator's
+    # heartbeat through the rest of the test). The latch stays: it is the master's.
+    p2.page.context.close()
+    wait_until(lambda: p2.cid not in st.control()["clients"], "the onlooker gone")
+    assert st.control()["estop"]
 
     click(p1.page.get_by_role("button", name="Reset E-stop"))
     wait_until(lambda: not st.control()["estop"], "the E-stop reset")
