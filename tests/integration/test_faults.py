@@ -791,8 +791,12 @@ def test_a_slave_watchdog_stop_disengages_the_master_until_a_new_press(
 
 
 def restart_script(tmp_path: Path) -> Path:
-    """Deadman held to 16 s, released 0.5 s, pressed again (the new edge) to 34 s."""
-    return repress_script(tmp_path / "restart.toml", 16.0, 0.4, 18.0)
+    """Deadman held to 24 s, released 0.5 s, pressed again (the new edge) to 42.5 s.
+
+    The new edge must come after the restarted peer is up: with both cores busy a slave
+    took until ~25 s of wall time after the master's start to come back, past a press at
+    16.5 s of script time (ci-under-load, 2026-12-23)."""
+    return repress_script(tmp_path / "restart.toml", 24.0, 0.4, 18.0)
 
 
 def assert_restart_outcome(
@@ -847,7 +851,7 @@ def assert_restart_outcome(
     assert statuses and not any(s.engaged for s in statuses)
     assert cmds and not any(c.enable for c in cmds)
     assert all(s.speed[0] < 1e-3 for s in obs.states_since(t_up))
-    # the new edge (script: released at 16 s, pressed at 16.5 s) drives again. The script
+    # the new edge (script: released at 24 s, pressed at 24.5 s) drives again. The script
     # runs in the master's loop ticks: a CI box ran that loop at 610-790 Hz, which put the
     # press ~24 s of wall time after the master's start, past a 20 s wait begun at t_up
     obs.wait_for(lambda: obs.last_state().speed[0] > 0.1, 45, "driving after the new edge")
