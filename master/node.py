@@ -7,8 +7,10 @@ sends the ``cmd`` it returns and publishes the 50 Hz status.
 Threads: the main thread runs the 1 kHz loop and decodes the newest ``feedback`` and ``state``
 there (validated, rejects counted). Zenoh's callback threads only note what arrived (and
 when): a Python thread beside the loop that holds the GIL when the loop wakes makes it start
-late. The round trip is measured from the ``cmd_stamp`` the slave echoes (the master's own
-clock), and logged at 1 Hz with p50/p99.
+late. With the loop at SCHED_FIFO they, and the UI bridge's thread, run at SCHED_FIFO below
+it (:class:`common.rate.BesideThreads`): an ordinary neighbour cannot preempt one of them
+while it holds the GIL the loop waits for. The round trip is measured from the
+``cmd_stamp`` the slave echoes (the master's own clock), and logged at 1 Hz with p50/p99.
 """
 
 from __future__ import annotations
