@@ -144,13 +144,21 @@ def test_amrisim_killed_and_restarted_is_link_down_then_a_new_edge(
     own_amrisim: Amrisim,  # noqa: F811
 ) -> None:
     sim = own_amrisim
-    slave(procs, endpoint, sim, FREE)
+    proc = slave(procs, endpoint, sim, FREE)
     observer.wait_for(lambda: bool(observer.states), 30, "slave state")
     fm = FakeMaster(endpoint)
     try:
         fm.engage(observer)
         fm.start_stream(True, (0.4, 0.0))
-        observer.wait_for(lambda: observer.last_state().speed[0] > 0.1, 30, "driving")
+        try:
+            observer.wait_for(lambda: observer.last_state().speed[0] > 0.1, 30, "driving")
+        except AssertionError as exc:  # once seen under load (2026-12-23): say what it did
+            last = observer.last_state()
+            raise AssertionError(
+                f"{exc}; last state: mode {last.mode}, stop_reason {last.stop_reason}, "
+                f"plant_link {last.plant_link}, speed {last.speed}; slave log tail:\n"
+                f"{proc.output()[-3000:]}"
+            ) from exc
         sim.kill()
         observer.wait_for(lambda: not observer.last_state().plant_link, 30, "link down")
         down = observer.last_state()
