@@ -27,7 +27,13 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``teleop`` parser, with the options of ``command`` (a name in SUBCOMMANDS).
+
+    Only that subcommand's module is imported; the others are listed by name and help. All of
+    them at once cost every daemon start 1.1 s of CPU (``lab.plots`` pulls in matplotlib), and
+    the tests start a few hundred.
+    """
     parser = argparse.ArgumentParser(
         prog="teleop",
         description=(
@@ -45,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text) in SUBCOMMANDS.items():
+        if name != command:
+            sub.add_parser(name, help=help_text)
+            continue
         module = importlib.import_module(module_name)
         p = sub.add_parser(name, help=help_text, description=module.__doc__)
         p.add_argument(
@@ -56,6 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
+
+
+def command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv``: its first word that is one (no option of ``teleop``
+    itself takes a subcommand's name as its value)."""
+    return next((arg for arg in argv if arg in SUBCOMMANDS), None)
 
 
 _NEGATIVE = re.compile(r"-(\d|\.\d)")
@@ -94,8 +109,8 @@ def join_negative_values(argv: Sequence[str], options: set[str]) -> list[str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
     raw = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(command_of(raw))
     args = parser.parse_args(join_negative_values(raw, valued_options(parser)))
     logging.basicConfig(
         level=getattr(logging, args.log_level.upper()),

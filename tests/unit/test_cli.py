@@ -26,6 +26,24 @@ def test_help_lists_subcommands() -> None:
     assert "demo" in res.stdout
 
 
+def test_a_command_imports_only_its_own_module() -> None:
+    """``teleop slave`` does not pay for the plots' matplotlib (1.1 s of CPU at every daemon
+    start when every subcommand was imported to build the parser)."""
+    probe = (
+        "import sys; from lab.cli import main\n"
+        "try:\n    main(['slave', '--help'])\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in ('lab.plots', 'matplotlib', 'lab.demo', 'master.cli') "
+        "if m in sys.modules))"
+    )
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert "--pose" in res.stdout  # the slave's own options are there
+    assert res.stdout.strip().splitlines()[-1] == "[]"
+    res = run_cli("--help")
+    for name in ("demo", "master", "slave", "router", "run", "plot", "replay"):
+        assert name in res.stdout
+
+
 def test_no_command_prints_help_and_fails() -> None:
     res = run_cli()
     assert res.returncode == 2
@@ -62,7 +80,7 @@ def test_bad_pose_and_missing_map_are_clear(tmp_path) -> None:
 def test_negative_numbers_are_values_of_the_flag_before_them() -> None:
     from lab.cli import build_parser, join_negative_values, valued_options
 
-    parser = build_parser()
+    parser = build_parser("slave")
     options = valued_options(parser)
     assert {"--pose", "--delay-ms", "--world"} <= options
     argv = ["slave", "--pose", "-5.157,8.727,180", "--world", "office"]
