@@ -73,7 +73,7 @@ class AriaClient:
         ep = parse_endpoint(endpoint) if isinstance(endpoint, str) else endpoint
         p = params if params is not None else AriaParams()
         end = time.monotonic() + deadline
-        client = cls(open_stream(ep, max(0.1, deadline)), ep, p)
+        client = cls(open_stream(ep, max(0.1, deadline), cancel), ep, p)
         try:
             client._start(end, cancel)
         except BaseException:

@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import re
 import socket
+import threading
 import time
 from typing import Any, Final, Protocol
 
@@ -99,10 +100,14 @@ class SocketStream:
 
     A refused connection is retried every :data:`RETRY` s until ``timeout``: AMRISim closes
     its listening socket while a client's session runs and reopens it a moment after that
-    session ends, so a client that reconnects at once can find the port shut.
+    session ends, so a client that reconnects at once can find the port shut. Setting
+    ``cancel`` ends the retries at once (a slave told to stop while its robot is gone waited
+    out the whole connect deadline).
     """
 
-    def __init__(self, endpoint: TcpEndpoint, timeout: float) -> None:
+    def __init__(
+        self, endpoint: TcpEndpoint, timeout: float, cancel: threading.Event | None = None
+    ) -> None:
         self.endpoint = endpoint
         end = time.monotonic() + timeout
         while True:
@@ -118,7 +123,11 @@ class SocketStream:
                         f"nothing listens at {endpoint} (connection refused for {timeout:.1f} s): "
                         "check that the robot or AMRISim runs, on that port, with no other client"
                     ) from e
-                time.sleep(RETRY)  # a closed port sends no event to wait on
+                # a closed port sends no event to wait on: poll it, unless told to stop
+                if cancel is not None and cancel.wait(RETRY):
+                    raise AriaConnectError(f"connecting to {endpoint} cancelled") from e
+                if cancel is None:
+                    time.sleep(RETRY)
             except OSError as e:
                 raise AriaConnectError(
                     f"cannot connect to the robot at {endpoint}: {e.strerror or e}; check the "
@@ -203,8 +212,11 @@ class SerialStream:
             self._port.close()
 
 
-def open_stream(endpoint: Endpoint, timeout: float) -> ByteStream:
-    """Open the byte stream to ``endpoint`` (TCP connect waits at most ``timeout`` [s])."""
+def open_stream(
+    endpoint: Endpoint, timeout: float, cancel: threading.Event | None = None
+) -> ByteStream:
+    """Open the byte stream to ``endpoint`` (TCP connect waits at most ``timeout`` [s], less
+    if ``cancel`` is set meanwhile)."""
     if isinstance(endpoint, TcpEndpoint):
-        return SocketStream(endpoint, timeout)
+        return SocketStream(endpoint, timeout, cancel)
     return SerialStream(endpoint)

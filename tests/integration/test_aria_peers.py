@@ -133,6 +133,18 @@ def test_nothing_listening_is_a_clear_error_within_the_deadline() -> None:
     assert time.monotonic() - t0 < 2.0 + 1.0
 
 
+def test_closing_a_connection_whose_robot_is_gone_ends_its_retries_at_once() -> None:
+    """Nothing listens and the connect deadline is long: close() must not wait it out (the
+    supervisor slept through refused connections, so a slave whose AMRISim had died took
+    5.5 s to stop on SIGTERM and was killed by its tests' 5 s grace)."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    conn = AriaConnection(ep, link=LinkParams(connect_timeout=600.0))
+    assert not conn.wait_generation(0, 0.3)  # retrying refused connections meanwhile
+    conn.close()  # joins the supervisor for at most sync_timeout + 5 s
+    assert not conn._thread.is_alive(), "the supervisor still retries after close()"
+    assert not conn.link_up and conn.generation == 0
+
+
 @pytest.mark.parametrize("peer", [silent], indirect=True)
 def test_a_listener_that_never_answers_times_out_naming_the_endpoint(peer: FakePeer) -> None:
     t0 = time.monotonic()
