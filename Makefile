@@ -7,6 +7,11 @@ STAMP := $(VENV)/.installed
 # The per-tick modules compiled with mypyc (common/native.py); the manifest is the build's stamp.
 NATIVE := common/_native.json
 NATIVE_SOURCES := $(shell $(PYTHON) tools/native.py sources)
+# Python caches the project's bytecode (and pytest its rewritten test modules) in __pycache__
+# even where the environment says not to: with PYTHONDONTWRITEBYTECODE set, each of the
+# suite's few hundred processes compiled every module it imports from source again, and
+# each pytest worker rewrote every test module (collection 8.3 s -> 1-2 s a worker).
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: demo test stress-test lint typecheck system-deps bench clean native clean-native
 

@@ -174,8 +174,12 @@ def procs(tmp_path: Path) -> Iterator[Callable[..., Proc]]:
 
 
 @pytest.fixture
-def observer(endpoint: str) -> Iterator[Observer]:
-    obs = Observer(endpoint)
+def observer(endpoint: str, request: pytest.FixtureRequest) -> Iterator[Observer]:
+    """The robot's states; its 1 kHz feedback too for a test marked ``records_feedback``
+    (it costs the test process about 14 % of a core more: ``python -m bench.bench_observer``)."""
+    obs = Observer(
+        endpoint, feedback=request.node.get_closest_marker("records_feedback") is not None
+    )
     yield obs
     obs.close()
 

@@ -75,6 +75,7 @@ def test_the_slave_drives_amrisim_forward_and_says_which_plant_runs(
     assert m.wait(timeout=40) == 0
 
 
+@pytest.mark.records_feedback
 def test_pushing_into_a_wall_at_full_stroke_stops_short_with_the_force_felt(
     procs, endpoint: str, observer: Observer, sim: Amrisim, tmp_path: Path
 ) -> None:

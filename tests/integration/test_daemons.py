@@ -51,6 +51,7 @@ def start_master(procs, endpoint: str, script_path: Path | str, *extra: str):
     )
 
 
+@pytest.mark.records_feedback
 def test_push_toward_a_wall_forces_point_away_and_robot_stops_short(
     procs, endpoint: str, observer: Observer
 ) -> None:
@@ -69,6 +70,7 @@ def test_push_toward_a_wall_forces_point_away_and_robot_stops_short(
     assert np.mean(fy[fy != 0.0] < 0.0) > 0.9
 
 
+@pytest.mark.records_feedback
 def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
     procs, endpoint: str, observer: Observer, tmp_path: Path
 ) -> None:
@@ -254,6 +256,7 @@ def thread_priorities(pid: int) -> dict[int, tuple[int, int]]:
     return out
 
 
+@pytest.mark.records_feedback
 def test_the_masters_callback_threads_run_below_its_realtime_loop_not_beside_the_box(
     procs, endpoint: str, observer: Observer, tmp_path: Path
 ) -> None:

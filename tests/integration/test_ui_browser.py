@@ -165,9 +165,8 @@ def stack_factory(tmp_path: Path) -> Iterator[Callable[..., Stack]]:
             tmp_path / "slave.log",
         )
         started.append(slave)
-        obs = Observer(endpoint, feedback=False)
-        observers.append(obs)
-        obs.wait_for(lambda: bool(obs.states), TIMEOUT, "the slave's first state")
+        # The master starts beside the slave (it links once the slave listens): their
+        # interpreters start at the same time on the two cores.
         master = Proc(
             [
                 "master",
@@ -185,6 +184,9 @@ def stack_factory(tmp_path: Path) -> Iterator[Callable[..., Stack]]:
             tmp_path / "master.log",
         )
         started.append(master)
+        obs = Observer(endpoint, feedback=False)
+        observers.append(obs)
+        obs.wait_for(lambda: bool(obs.states), TIMEOUT, "the slave's first state")
         wait_until(facts.exists, f"the master's UI facts (log: {master.log_path})")
         st = Stack(slave, master, obs, facts, "")
         stacks.append(st)
@@ -216,8 +218,18 @@ class Page:
     """Requests to anywhere but the master's web server (there must be none: offline)."""
 
 
-def open_page(browser: Any, st: Stack) -> Page:
-    """A new page on the UI, offline, loaded with its canvas and camera known."""
+HIDDEN_CANVAS = """
+const style = document.createElement("style");
+style.textContent = "canvas { display: none !important; }";
+(document.head || document.documentElement).appendChild(style);
+"""
+"""Init script of an onlooker page: its 3D view is never drawn (see :func:`hide_canvas`)."""
+
+
+def open_page(browser: Any, st: Stack, *, onlooker: bool = False) -> Page:
+    """A new page on the UI, offline, loaded with its canvas and camera known; an
+    ``onlooker`` page (the test's second actor, which only clicks widgets) is loaded with its
+    3D view hidden from the start, and only its websocket client is waited for."""
     before = set(st.control()["clients"])
     # A context of its own, as another browser window would be: pages of one context share a
     # renderer process, i.e. one main thread, and a second page's load froze the first's
@@ -235,9 +247,17 @@ def open_page(browser: Any, st: Stack) -> Page:
 
     # Watched, not intercepted: routing every request through playwright slowed the page.
     page.on("request", note)
+    if onlooker:
+        page.add_init_script(HIDDEN_CANVAS)
     t0 = time.monotonic()
     page.goto(st.url, timeout=TIMEOUT * 1000)
     t_load = time.monotonic()
+    if onlooker:
+        wait_until(lambda: set(st.control()["clients"]) - before, "the page's websocket client")
+        (cid,) = set(st.control()["clients"]) - before
+        t_ws = time.monotonic() - t_load
+        print(f"onlooker page {cid}: loaded {t_load - t0:.1f} s, websocket {t_ws:.1f} s")
+        return Page(page, int(cid), blocked)
     # The 3D canvas laid out (polled on a timer: a page that is not in front gets few
     # animation frames, and ``wait_for_selector(..., visible)`` waits on them)
     page.wait_for_function(
@@ -606,8 +626,8 @@ def test_estop_stops_the_robot_within_200_ms_and_latches_until_reset(
 ) -> None:
     st = stack_factory(OPEN_ROOM)
     p1 = open_page(browser, st)
-    p2 = open_page(browser, st)  # an onlooker: presses E-STOP while the operator keeps pushing
-    hide_canvas(p2)
+    # an onlooker: presses E-STOP while the operator keeps pushing
+    p2 = open_page(browser, st, onlooker=True)
     t0 = drive_forward(st, p1, lapses_allowed=2)
     try:
         click(p2.page.get_by_role("button", name="E-STOP", exact=True))
