@@ -8,6 +8,7 @@ status period the robot answers at.
 
 from __future__ import annotations
 
+import functools
 import re
 import signal
 import subprocess
@@ -149,17 +150,7 @@ def test_amrisim_killed_and_restarted_is_link_down_then_a_new_edge(
     observer.wait_for(lambda: bool(observer.states), 30, "slave state")
     fm = FakeMaster(endpoint)
     try:
-        fm.engage(observer)
-        fm.start_stream(True, (0.4, 0.0))
-        try:
-            observer.wait_for(lambda: observer.last_state().speed[0] > 0.1, 30, "driving")
-        except AssertionError as exc:  # once seen under load (2026-12-23): say what it did
-            last = observer.last_state()
-            raise AssertionError(
-                f"{exc}; last state: mode {last.mode}, stop_reason {last.stop_reason}, "
-                f"plant_link {last.plant_link}, speed {last.speed}; slave log tail:\n"
-                f"{proc.output()[-3000:]}"
-            ) from exc
+        engage_and_drive(fm, observer, proc, "the first drive")
         sim.kill()
         observer.wait_for(lambda: not observer.last_state().plant_link, 30, "link down")
         down = observer.last_state()
@@ -173,11 +164,53 @@ def test_amrisim_killed_and_restarted_is_link_down_then_a_new_edge(
         assert held and all(s.mode != "driving" for s in held)
         assert held[-1].stop_reason == "needs_enable_edge"
         fm.stop_stream()
-        fm.engage(observer)  # the fresh edge
-        fm.start_stream(True, (0.4, 0.0))
-        observer.wait_for(lambda: observer.last_state().speed[0] > 0.1, 30, "driving again")
+        engage_and_drive(fm, observer, proc, "the drive after the restart")  # the fresh edge
     finally:
         fm.close()
+
+
+BOX_STOPS = ("cmd_timeout", "link_down", "needs_enable_edge")
+"""Stops a busy box can cause while a test engages: its sender thread stalled past the
+slave's 100 ms watchdog, or AMRISim's status past the link's 1 s (then a new session, which
+needs a new edge)."""
+
+
+def box_stop(observer: Observer, since: float) -> str:
+    """The first of :data:`BOX_STOPS` in a state stamped after ``since``, or ""."""
+    return next(
+        (s.stop_reason for s in states(observer) if s.stamp > since and s.stop_reason in BOX_STOPS),
+        "",
+    )
+
+
+def driving_or_box_stop(observer: Observer, since: float) -> bool:
+    return observer.last_state().speed[0] > 0.1 or bool(box_stop(observer, since))
+
+
+def engage_and_drive(fm: FakeMaster, observer: Observer, proc: Proc, what: str) -> None:
+    """A fresh deadman edge, then forward at 0.4 m/s streamed until the robot drives.
+
+    A stop of :data:`BOX_STOPS` meanwhile rightly needs another edge: engaged again (printed),
+    up to twice; otherwise, or a third time, fail saying what the slave did."""
+    for attempt in range(1, 4):
+        fm.engage(observer)
+        t0 = time.monotonic()
+        fm.start_stream(True, (0.4, 0.0))
+        drove_or_stopped = functools.partial(driving_or_box_stop, observer, t0)
+        try:
+            observer.wait_for(drove_or_stopped, 30, what)
+        except AssertionError as exc:
+            last = observer.last_state()
+            raise AssertionError(
+                f"{exc}; last state: mode {last.mode}, stop_reason {last.stop_reason}, "
+                f"plant_link {last.plant_link}, speed {last.speed}; slave log tail:\n"
+                f"{proc.output()[-3000:]}"
+            ) from exc
+        if observer.last_state().speed[0] > 0.1:
+            return
+        fm.stop_stream()
+        print(f"{what}, attempt {attempt}: stopped by {box_stop(observer, t0)} (the box); again")
+    raise AssertionError(f"{what}: stopped by the box three times; log:\n{proc.output()[-3000:]}")
 
 
 def test_nothing_at_the_endpoint_exits_naming_it() -> None:

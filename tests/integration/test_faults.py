@@ -184,7 +184,7 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
             f"travel {got['travel']:.3f} m ≤ {got['bound']:.3f} m at v {got['v']:.2f} m/s"
         )
         with obs.cond:
-            after = [f for t, f in obs.feedback if t > t_last + 0.2]
+            after = [f for _, f in obs.feedback if f.stamp > t_last + 0.2]  # the slave's stamps
         # it echoes the last command until control is released (1 s), then none (−1) ...
         assert after and {f.cmd_seq for f in after} <= {last.seq, -1}
         assert after[0].cmd_seq == last.seq
@@ -245,9 +245,11 @@ def test_link_cut_for_2_s_mid_motion_stops_and_does_not_resume_without_an_edge(
     start_master(procs, endpoint, path, obs, "--outage", "8,2")
 
     def gap_since(t: float) -> float:
-        """Longest silence on cmd after t (observer clock) [s]."""
+        """Longest silence on cmd after t [s], by the master's own send stamps: the arrival
+        times at this observer hid the outage once, its callback running > 2 s behind on a
+        loaded box (the backlog filled the silence)."""
         with obs.cond:
-            ts = [t0 for t0, _ in obs.cmds if t0 > t]
+            ts = [c.stamp for _, c in obs.cmds if c.stamp > t]
         return max((b - a for a, b in itertools.pairwise(ts)), default=0.0)
 
     obs.wait_for(lambda: obs.last_state().speed[0] > 0.2, 20, "driving")
@@ -266,7 +268,7 @@ def test_link_cut_for_2_s_mid_motion_stops_and_does_not_resume_without_an_edge(
         "link was cut: nothing to stop"
     )
     with obs.cond:
-        sent = [(c.stamp, c.seq) for t0, c in obs.cmds if t0 > t_drive]
+        sent = [(c.stamp, c.seq) for _, c in obs.cmds if c.stamp > t_drive]
     # the gap in the master's own send stamps is its scheduled outage, by its own clock
     ts = [t0 for t0, _ in sent]
     i = max(range(1, len(ts)), key=lambda k: ts[k] - ts[k - 1])
@@ -353,7 +355,7 @@ def test_delayed_reordered_duplicated_and_replayed_commands_never_apply_twice_or
         stale = after.get("stale_seq", 0) - before.get("stale_seq", 0)
         superseded = after.get("superseded", 0) - before.get("superseded", 0)
         with obs.cond:
-            fbs = sorted((f for t, f in obs.feedback if t > t0), key=lambda f: f.seq)
+            fbs = sorted((f for _, f in obs.feedback if f.stamp > t0), key=lambda f: f.seq)
         # a feedback lost on a loaded box can hide one applied command: allow one per gap
         lost = int(np.sum(np.diff([f.seq for f in fbs]) - 1))
         echoes = [f.cmd_seq for f in fbs]
@@ -476,7 +478,7 @@ def test_a_10_khz_command_flood_keeps_the_loop_and_only_the_newest_command_acts(
         s1 = obs.last_state()
         flood = (s1.overruns - s0.overruns) / ((s1.stamp - s0.stamp) * 1000.0)
         with obs.cond:
-            echoes = [f.cmd_seq for t, f in obs.feedback if t0 + 0.5 < t < t0 + 2.5]
+            echoes = [f.cmd_seq for _, f in obs.feedback if t0 + 0.5 < f.stamp < t0 + 2.5]
         steps = np.diff(np.unique(echoes))
         ticks = 1000.0 * (s1.plant_time - s0.plant_time)
         per_tick = n / max(ticks, 1.0)
@@ -840,14 +842,14 @@ def assert_restart_outcome(
         lambda: (
             bool(obs.states_since(t_up))
             and bool(obs.status_since(t_up))
-            and any(t > t_up for t, _ in obs.cmds)
+            and any(c.stamp > t_up for _, c in obs.cmds)
         ),
         10,
         "state of the new peer, master status and cmd after it",
     )
     with obs.cond:
         statuses = [s for _, s in obs.status if s.stamp > t_up]
-        cmds = [c for t, c in obs.cmds if t > t_up]
+        cmds = [c for _, c in obs.cmds if c.stamp > t_up]  # the master's stamps, not arrivals
     assert statuses and not any(s.engaged for s in statuses)
     assert cmds and not any(c.enable for c in cmds)
     assert all(s.speed[0] < 1e-3 for s in obs.states_since(t_up))
