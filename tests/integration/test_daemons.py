@@ -116,7 +116,7 @@ def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
     start_master(procs, endpoint, held)
     t0 = time.monotonic()
     observer.wait_for(lambda: time.monotonic() - t0 > 3.0, 20, "3 s")
-    held_states = [s for t, s in observer.states if t > t0 + 0.5]
+    held_states = [s for _, s in observer.states if s.stamp > t0 + 0.5]  # slave stamps
     assert held_states and max(s.speed[0] for s in held_states) < 1e-3
 
 
@@ -135,8 +135,8 @@ def test_deadman_release_while_deflected_stops_and_stays_stopped(
     last = observer.last_state()
     assert last.speed[0] < 1e-3 and last.mode in ("stopped", "idle")
     # and it stayed stopped through the last second of the deflected, released segment
-    end = observer.states[-1][0]
-    tail = [s for t, s in observer.states if end - 1.5 < t < end - 0.5]
+    end = last.stamp  # the slave's own stamps, not this observer's arrival times
+    tail = [s for _, s in observer.states if end - 1.5 < s.stamp < end - 0.5]
     assert tail and all(s.speed[0] < 1e-3 for s in tail)
 
 
