@@ -15,6 +15,7 @@ import functools
 import gc
 import itertools
 import math
+import re
 import signal
 import time
 from pathlib import Path
@@ -786,7 +787,13 @@ def test_a_slave_watchdog_stop_disengages_the_master_until_a_new_press(
     assert statuses and all(s.link_up and not s.engaged for s in statuses)
     quiet = [s for s in obs.states_since(t_stop + 1.0) if s.stamp < t_stop + 4.0]
     assert all(s.mode != "driving" for s in quiet)
-    assert "the slave stopped the robot (cmd_timeout)" in master.output()
+    # the operator is told the slave stopped it, with the reason in the newest state the
+    # master read: cmd_timeout, or needs_enable_edge when the master's loop was still
+    # stalled as that state went by (the stall's next command came without an edge; seen
+    # under load, 2026-12-24) — both this watchdog stop, both published by the slave
+    told = re.findall(r"the slave stopped the robot \((\w+)\)", master.output())
+    published = {s.stop_reason for s in obs.states_since(t_stop - 0.001)}
+    assert told and told[0] in {"cmd_timeout", "needs_enable_edge"} & published, (told, published)
     # the script's release (12 s) and press (12.5 s) drive again
     obs.wait_for(lambda: obs.last_state().speed[0] > 0.1, 15, "driving after the new press")
     assert obs.last_state().contacts == 0
