@@ -124,10 +124,10 @@ class SocketStream:
                         "check that the robot or AMRISim runs, on that port, with no other client"
                     ) from e
                 # a closed port sends no event to wait on: poll it, unless told to stop
-                if cancel is not None and cancel.wait(RETRY):
-                    raise AriaConnectError(f"connecting to {endpoint} cancelled") from e
                 if cancel is None:
                     time.sleep(RETRY)
+                elif cancel.wait(RETRY):
+                    raise AriaConnectError(f"connecting to {endpoint} cancelled") from e
             except OSError as e:
                 raise AriaConnectError(
                     f"cannot connect to the robot at {endpoint}: {e.strerror or e}; check the "

@@ -252,21 +252,20 @@ def open_page(browser: Any, st: Stack, *, onlooker: bool = False) -> Page:
     t0 = time.monotonic()
     page.goto(st.url, timeout=TIMEOUT * 1000)
     t_load = time.monotonic()
+    if not onlooker:
+        # The 3D canvas laid out (polled on a timer: a page that is not in front gets few
+        # animation frames, and ``wait_for_selector(..., visible)`` waits on them)
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('canvas')].some(c => c.offsetWidth > 0)",
+            polling=100,
+            timeout=TIMEOUT * 1000,
+        )
+    wait_until(lambda: set(st.control()["clients"]) - before, "the page's websocket client")
+    (cid,) = set(st.control()["clients"]) - before
     if onlooker:
-        wait_until(lambda: set(st.control()["clients"]) - before, "the page's websocket client")
-        (cid,) = set(st.control()["clients"]) - before
         t_ws = time.monotonic() - t_load
         print(f"onlooker page {cid}: loaded {t_load - t0:.1f} s, websocket {t_ws:.1f} s")
         return Page(page, int(cid), blocked)
-    # The 3D canvas laid out (polled on a timer: a page that is not in front gets few
-    # animation frames, and ``wait_for_selector(..., visible)`` waits on them)
-    page.wait_for_function(
-        "() => [...document.querySelectorAll('canvas')].some(c => c.offsetWidth > 0)",
-        polling=100,
-        timeout=TIMEOUT * 1000,
-    )
-    wait_until(lambda: set(st.control()["clients"]) - before, "the page's websocket client")
-    (cid,) = set(st.control()["clients"]) - before
 
     def camera_ready() -> bool:
         facts = st.facts()
