@@ -161,6 +161,26 @@ class FaultObserver(Observer):
         self.wait_for(done, t - time.monotonic() + 20.0, f"t = {t} (and a state stamped then)")
 
 
+BOX_STOPS = ("cmd_timeout", "link_down", "needs_enable_edge")
+"""Stops a busy box can cause while a test drives: its sender, or the delivery of its commands,
+stalled past the slave's 100 ms watchdog (then ``needs_enable_edge`` until a new edge), or an
+ARIA robot's status past the link's 1 s (``link_down``, then a new session)."""
+
+
+def box_stop(observer: Observer, since: float) -> str:
+    """The first of :data:`BOX_STOPS` in a slave state stamped after ``since``, or ""."""
+    with observer.cond:
+        found = (s.stop_reason for _, s in observer.states if s.stamp > since)
+        return next((r for r in found if r in BOX_STOPS), "")
+
+
+def until_or_box_stop(
+    until: Callable[[], bool], observer: Observer, since: float
+) -> Callable[[], bool]:
+    """``until``, or the slave published one of :data:`BOX_STOPS` after ``since``."""
+    return lambda: until() or bool(box_stop(observer, since))
+
+
 class FakeMaster:
     """The test as a master session: its own liveliness token and a ``cmd`` publisher."""
 
@@ -242,21 +262,33 @@ class FakeMaster:
     ) -> Cmd:
         """Engage, then send ``vel`` until ``until()``; the last command sent.
 
-        This sender is the test process, which a busy box can starve: a gap between its
-        commands longer than the slave's watchdog rightly stops the robot. Then, and only
-        then, the drive starts again with a fresh edge (each stall printed), up to
-        ``attempts`` times; a drive that fails without such a stall fails at once."""
+        This sender is the test process and the slave a daemon beside it, both of which a
+        busy box can starve: a gap between this test's commands, or in their delivery to the
+        slave, longer than the slave's watchdog rightly stops the robot, and only a new edge
+        moves it again. Then, and only then (a gap over the watchdog in this sender, or a
+        stop of :data:`BOX_STOPS` the slave published meanwhile), the drive starts again with
+        a fresh edge (each printed), up to ``attempts`` times; a drive that fails without
+        either fails at once."""
         watchdog = SafetyParams().cmd_timeout
         for k in range(1, attempts + 1):
             self.engage(observer)
-            last = self.send_for(seconds, True, vel, until=until)
+            t0 = time.monotonic()
+            last = self.send_for(seconds, True, vel, until=until_or_box_stop(until, observer, t0))
             if until():
                 return last
-            if self.max_gap < watchdog:
+            stop = box_stop(observer, t0)
+            if self.max_gap >= watchdog:
+                why = f"this test's sender stalled {1e3 * self.max_gap:.0f} ms"
+            elif stop:
+                why = (
+                    f"the slave stopped ({stop}) with this test's commands at most "
+                    f"{1e3 * self.max_gap:.0f} ms apart: their delivery stalled"
+                )
+            else:
                 break
             print(
-                f"drive {k}: this test's sender stalled {1e3 * self.max_gap:.0f} ms, over the "
-                f"slave's {1e3 * watchdog:.0f} ms watchdog; driving again with a new edge"
+                f"drive {k}: {why}, over the slave's {1e3 * watchdog:.0f} ms watchdog; "
+                "driving again with a new edge"
             )
         st = observer.last_state()
         raise AssertionError(

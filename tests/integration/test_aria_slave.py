@@ -22,7 +22,13 @@ import pytest
 from common.messages import State
 from tests.integration.amrisim import Amrisim, own_amrisim  # noqa: F401
 from tests.integration.conftest import ROOT, Observer, Proc, longest_gap
-from tests.integration.fault_helpers import DECEL, FakeMaster, drive_script, script
+from tests.integration.fault_helpers import (
+    DECEL,
+    FakeMaster,
+    box_stop,
+    drive_script,
+    script,
+)
 
 pytestmark = pytest.mark.integration
 
@@ -167,20 +173,6 @@ def test_amrisim_killed_and_restarted_is_link_down_then_a_new_edge(
         engage_and_drive(fm, observer, proc, "the drive after the restart")  # the fresh edge
     finally:
         fm.close()
-
-
-BOX_STOPS = ("cmd_timeout", "link_down", "needs_enable_edge")
-"""Stops a busy box can cause while a test engages: its sender thread stalled past the
-slave's 100 ms watchdog, or AMRISim's status past the link's 1 s (then a new session, which
-needs a new edge)."""
-
-
-def box_stop(observer: Observer, since: float) -> str:
-    """The first of :data:`BOX_STOPS` in a state stamped after ``since``, or ""."""
-    return next(
-        (s.stop_reason for s in states(observer) if s.stamp > since and s.stop_reason in BOX_STOPS),
-        "",
-    )
 
 
 def driving_or_box_stop(observer: Observer, since: float) -> bool:
