@@ -297,6 +297,38 @@ class FakeMaster:
             f"v {st.speed[0]:.3f} m/s"
         )
 
+    def stream_until(
+        self,
+        observer: Observer,
+        vel: tuple[float, float],
+        until: Callable[[], bool],
+        what: str,
+        seconds: float = 30.0,
+        attempts: int = 3,
+    ) -> None:
+        """Engage, then stream ``vel`` (:meth:`start_stream`, left running) until ``until()``.
+
+        A stop of :data:`BOX_STOPS` meanwhile rightly needs another edge: engaged again
+        (printed), up to ``attempts`` times; otherwise, or after the last, fail saying what
+        the slave did."""
+        for k in range(1, attempts + 1):
+            self.engage(observer)
+            t0 = time.monotonic()
+            self.start_stream(True, vel)
+            try:
+                observer.wait_for(until_or_box_stop(until, observer, t0), seconds, what)
+            except AssertionError as exc:
+                st = observer.last_state()
+                raise AssertionError(
+                    f"{exc}; last state: mode {st.mode}, stop_reason {st.stop_reason}, "
+                    f"plant_link {st.plant_link}, speed {st.speed}"
+                ) from exc
+            if until():
+                return
+            self.stop_stream()
+            print(f"{what}, attempt {k}: stopped by {box_stop(observer, t0)} (the box); again")
+        raise AssertionError(f"{what}: stopped by the box {attempts} times")
+
     def engage(self, observer: Observer) -> None:
         """The deadman edge: :meth:`release`, then enable true for 50 ms."""
         self.release(observer)

@@ -8,7 +8,6 @@ status period the robot answers at.
 
 from __future__ import annotations
 
-import functools
 import re
 import signal
 import subprocess
@@ -25,7 +24,6 @@ from tests.integration.conftest import ROOT, Observer, Proc, longest_gap
 from tests.integration.fault_helpers import (
     DECEL,
     FakeMaster,
-    box_stop,
     drive_script,
     script,
 )
@@ -175,34 +173,14 @@ def test_amrisim_killed_and_restarted_is_link_down_then_a_new_edge(
         fm.close()
 
 
-def driving_or_box_stop(observer: Observer, since: float) -> bool:
-    return observer.last_state().speed[0] > 0.1 or bool(box_stop(observer, since))
-
-
 def engage_and_drive(fm: FakeMaster, observer: Observer, proc: Proc, what: str) -> None:
-    """A fresh deadman edge, then forward at 0.4 m/s streamed until the robot drives.
-
-    A stop of :data:`BOX_STOPS` meanwhile rightly needs another edge: engaged again (printed),
-    up to twice; otherwise, or a third time, fail saying what the slave did."""
-    for attempt in range(1, 4):
-        fm.engage(observer)
-        t0 = time.monotonic()
-        fm.start_stream(True, (0.4, 0.0))
-        drove_or_stopped = functools.partial(driving_or_box_stop, observer, t0)
-        try:
-            observer.wait_for(drove_or_stopped, 30, what)
-        except AssertionError as exc:
-            last = observer.last_state()
-            raise AssertionError(
-                f"{exc}; last state: mode {last.mode}, stop_reason {last.stop_reason}, "
-                f"plant_link {last.plant_link}, speed {last.speed}; slave log tail:\n"
-                f"{proc.output()[-3000:]}"
-            ) from exc
-        if observer.last_state().speed[0] > 0.1:
-            return
-        fm.stop_stream()
-        print(f"{what}, attempt {attempt}: stopped by {box_stop(observer, t0)} (the box); again")
-    raise AssertionError(f"{what}: stopped by the box three times; log:\n{proc.output()[-3000:]}")
+    """A fresh deadman edge, then forward at 0.4 m/s streamed until the robot drives
+    (:meth:`FakeMaster.stream_until`: engaged again after a stop the box caused); on failure
+    the slave's log too."""
+    try:
+        fm.stream_until(observer, (0.4, 0.0), lambda: observer.last_state().speed[0] > 0.1, what)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}; slave log tail:\n{proc.output()[-3000:]}") from exc
 
 
 def test_nothing_at_the_endpoint_exits_naming_it() -> None:

@@ -344,9 +344,9 @@ def test_reset_pose_puts_the_robot_back_only_for_its_controller_and_only_at_rest
     start = observer.last_state().pose
     driver, other = FakeMaster(endpoint), FakeMaster(endpoint)
     try:
-        driver.engage(observer)
-        driver.start_stream(True, FORWARD)
-        observer.wait_for(lambda: observer.last_state().speed[0] > 0.2, 20, "driving")
+        driver.stream_until(
+            observer, FORWARD, lambda: observer.last_state().speed[0] > 0.2, "driving"
+        )
         refused = ask_reset(other, 1)  # someone else holds control
         assert not refused.done and driver.session_id in refused.reason
         refused = ask_reset(driver, 1)  # its own robot, but driving

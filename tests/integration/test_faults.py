@@ -196,11 +196,8 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
         late = obs.states_since(t_back + 0.1)
         assert late and all(s.speed[0] < 1e-3 for s in late)
         assert late[-1].stop_reason == "needs_enable_edge"
-        # ... until a fresh edge
-        m.send_for(0.1, False)
-        m.send_for(10, True, FORWARD, until=lambda: obs.last_state().speed[0] > 0.1)
-        s = obs.last_state()
-        assert s.speed[0] > 0.1, (s.mode, s.stop_reason, s.rejects, f"max gap {m.max_gap:.3f} s")
+        # ... until a fresh edge (drive_until: a release, then enable true)
+        m.drive_until(obs, FORWARD, lambda: obs.last_state().speed[0] > 0.1, 10.0)
     finally:
         m.close()
 
@@ -995,8 +992,7 @@ def test_a_loaded_slave_loop_still_brakes_in_wall_time(procs, endpoint: str, obs
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     m = FakeMaster(endpoint)
     try:
-        m.engage(obs)
-        m.send_for(20, True, FORWARD, until=lambda: obs.last_state().speed[0] >= 0.45)
+        m.drive_until(obs, FORWARD, lambda: obs.last_state().speed[0] >= 0.45, 20.0)
         v = obs.last_state().speed[0]
         t_release = time.monotonic()
         m.start_stream(False, (0.0, 0.0))
