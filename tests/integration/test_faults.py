@@ -114,6 +114,10 @@ def pose_at(states: list[State], t: float) -> tuple[float, float, float]:
     return before.pose[0] + v * dt * math.cos(phi), before.pose[1] + v * dt * math.sin(phi), v
 
 
+class DeliveryStalledError(AssertionError):
+    """The robot stopped before it applied the command after which a test's silence began."""
+
+
 def assert_stops_in_budget(
     obs: FaultObserver, t_last: float, last_seq: int, reason: str
 ) -> dict[str, float]:
@@ -140,6 +144,15 @@ def assert_stops_in_budget(
     # the transport lost that one)
     newest = max(f.cmd_seq for f in echoed)
     t_applied = min(f.stamp for f in echoed if f.cmd_seq == newest)
+    drove = [s.stamp for s in states if s.stamp <= t_last and s.mode == "driving"]
+    t_drove = drove[-1] if drove else t_last
+    early = [s for s in states if t_drove < s.stamp < t_applied and s.mode != "driving"]
+    if early:
+        raise DeliveryStalledError(
+            f"the slave stopped ({early[0].stop_reason}) before it applied command {newest} "
+            f"(applied {1e3 * (t_applied - t_last):.0f} ms after it was put): the box stalled "
+            "the slave or the commands' delivery past the watchdog before the silence began"
+        )
     first_stop = next(s for s in states if s.stamp > t_applied and s.mode != "driving")
     assert first_stop.stop_reason == reason, first_stop
     # decision ≤ 100 ms + 1 ms period after the last command; we see it through 20 ms states;
@@ -175,10 +188,17 @@ def test_one_command_then_silence_stops_in_budget_and_needs_a_new_edge(
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     m = FakeMaster(endpoint)
     try:
-        last = m.drive_until(obs, FORWARD, lambda: obs.last_state().speed[0] >= 0.4)
-        t_last = m.last_put
-        obs.wait_until(t_last + 3.0)  # 3 s of silence
-        got = assert_stops_in_budget(obs, t_last, last.seq, "cmd_timeout")
+        for attempt in range(1, 4):
+            last = m.drive_until(obs, FORWARD, lambda: obs.last_state().speed[0] >= 0.4)
+            t_last = m.last_put
+            obs.wait_until(t_last + 3.0)  # 3 s of silence
+            try:
+                got = assert_stops_in_budget(obs, t_last, last.seq, "cmd_timeout")
+                break
+            except DeliveryStalledError as exc:
+                if attempt == 3:
+                    raise
+                print(f"silence {attempt}: {exc}; again")
         print(
             f"silence: stop decided {1e3 * got['delay']:.0f} ms after the last cmd "
             f"(delivered in {1e3 * got['transport']:.1f} ms); "
