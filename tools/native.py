@@ -132,10 +132,6 @@ def build(native: ModuleType) -> None:
         group_dir = f"{tmp}/c/{native.GROUP.rpartition('.')[0].replace('.', '/')}"
         for e in ext:  # mypyc writes the group's headers beside its package, not at the top
             e.include_dirs.append(group_dir)
-            # link-time optimisation: gcc inlines across the modules' C files again, as it
-            # did within the one file of a group built without multi_file
-            e.extra_compile_args.append("-flto=auto")
-            e.extra_link_args.append("-flto=auto")
         compile_in_parallel(os.cpu_count() or 1)
         dist = Distribution({"name": "teleop-native", "ext_modules": ext})
         dist.script_args = [
@@ -171,6 +167,11 @@ def main(argv: list[str]) -> int:
     cmd = argv[0] if argv else "status"
     if cmd == "build":
         build(native)
+        # Freeing mypy's object graph at interpreter exit takes seconds, and nothing is left
+        # to clean up: leave at once.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     elif cmd == "clean":
         for p in clean(native):
             print(f"native: removed {p.relative_to(ROOT)}")
