@@ -16,8 +16,8 @@ unexport PYTHONDONTWRITEBYTECODE
 .PHONY: demo test stress-test lint typecheck system-deps bench clean native clean-native
 
 $(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	bash tools/install.sh $(BIN)/python '.[test]'
+	$(PYTHON) -m venv --without-pip $(VENV)
+	bash tools/install.sh $(BIN)/python '.[test]' $(PYTHON)
 	touch $(STAMP)
 
 $(NATIVE): $(STAMP) tools/native.py common/native.py $(NATIVE_SOURCES)
