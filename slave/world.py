@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from common.errors import TeleopError
 from common.world.grid import DistanceGrid, IntArray
+from common.world.grid_cache import distance_grid
 from common.world.mapfile import FloatArray, MapData, Pose
 from common.world.obstacles import (
     RUN_MAX,
@@ -156,7 +157,7 @@ class World:
         # Far enough that the outline of a footprint within clearance_range of an obstacle
         # stays one node inside the grid (see clearance).
         pad = clearance_range + 2.0 * self._r_out + 6.0 * grid_spacing
-        self.grid = DistanceGrid(self.obstacles, grid_spacing, pad)
+        self.grid = distance_grid(self.obstacles, grid_spacing, pad)
         self._cells = _Cells(self.obstacles, self.grid, cell_size, self._r_out + NEAR_BAND)
         lo_x, hi_x, lo_y, hi_y = min(xs), max(xs), min(ys), max(ys)
         self._box = np.array([[hi_x, lo_y], [hi_x, hi_y], [lo_x, hi_y], [lo_x, lo_y]])  # CCW

@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import distance_transform_edt
 
 from common.world.mapfile import FloatArray
 from common.world.obstacles import Obstacles, inside_convex
@@ -33,7 +32,16 @@ class DistanceGrid:
     obstacle is more than ``pad`` away.
     """
 
-    def __init__(self, obstacles: Obstacles, spacing: float, pad: float) -> None:
+    def __init__(
+        self,
+        obstacles: Obstacles,
+        spacing: float,
+        pad: float,
+        values: NDArray[np.float32] | None = None,
+    ) -> None:
+        """The grid of ``obstacles``; ``values``: its node values as an earlier build of the
+        same obstacles, spacing and pad computed them (common/world/grid_cache.py), checked
+        for shape and type only."""
         self.spacing = spacing
         bounds = obstacles.bounds() or (0.0, 0.0, 0.0, 0.0)
         self.x0, self.y0 = bounds[0] - pad, bounds[1] - pad
@@ -44,7 +52,14 @@ class DistanceGrid:
         half_diag = math.sqrt(0.5) * spacing
         cover = max(0.25 * spacing, math.sqrt(0.5) * 2.0 * h / k) + half_diag
         self.error_bound = cover + half_diag
-        self.values = self._compute(obstacles, k)
+        if values is None:
+            values = self._compute(obstacles, k)
+        elif values.shape != (self.ny, self.nx) or values.dtype != np.float32:
+            raise ValueError(
+                f"grid values of shape {values.shape} and type {values.dtype}: this grid "
+                f"needs ({self.ny}, {self.nx}) float32"
+            )
+        self.values = values
         self._flat = self.values.ravel()
         self._strides = np.array([1, self.nx], dtype=np.intp)
         self._corners = np.array([0, 1, self.nx, self.nx + 1], dtype=np.intp)
@@ -75,6 +90,8 @@ class DistanceGrid:
         order = np.argsort(-gap, kind="stable")
         label = np.full((self.ny, self.nx), -1, dtype=np.int32)
         label[iy[order], ix[order]] = labels_s[order]
+        from scipy.ndimage import distance_transform_edt  # 0.25 s to import: only to build
+
         nearest = distance_transform_edt(label < 0, return_distances=False, return_indices=True)
         lab = label[nearest[0], nearest[1]].ravel()
         del nearest, label
