@@ -223,7 +223,10 @@ const style = document.createElement("style");
 style.textContent = "canvas { display: none !important; }";
 (document.head || document.documentElement).appendChild(style);
 """
-"""Init script of an onlooker page: its 3D view is never drawn (see :func:`hide_canvas`)."""
+"""Init script of an onlooker page (the test's second actor, which only clicks widgets): its
+3D view is never drawn (``display: none`` leaves WebGL nothing to draw), since two pages of
+software WebGL on a 2-core box starve each other's main threads for seconds, and the
+operator's page is the one under test."""
 
 
 def open_page(browser: Any, st: Stack, *, onlooker: bool = False) -> Page:
@@ -284,18 +287,6 @@ def open_page(browser: Any, st: Stack, *, onlooker: bool = False) -> Page:
         f"camera {time.monotonic() - t_ws:.1f} s"
     )
     return Page(page, int(cid), blocked)
-
-
-def hide_canvas(p: Page, hidden: bool = True) -> None:
-    """An onlooker page that needs only its widgets for a while stops drawing the 3D view
-    (``display: none`` leaves WebGL nothing to draw): two pages of software WebGL on a
-    2-core box starve each other's main threads for seconds, and the operator's page is the
-    one under test. The onlooker is the test's actor, not the product."""
-    p.page.evaluate(
-        "(hidden) => document.querySelectorAll('canvas').forEach("
-        "c => { c.style.display = hidden ? 'none' : ''; })",
-        hidden,
-    )
 
 
 def click(locator: Any) -> None:
@@ -703,8 +694,13 @@ def test_a_second_page_cannot_drive_while_the_first_holds_control(
     tried = st.states_since(t_try)
     assert len(tried) > 30 and all(s.mode != "driving" and s.speed[0] < 1e-3 for s in tried)
 
-    # Meanwhile the controller can drive (so the silence above was page 2's lack of control).
-    hide_canvas(p2)
+    # The controller can drive (so the silence above was page 2's lack of control). Page 2
+    # is closed first: hidden, it still starved the operator's page past the heartbeat's
+    # 2 s ceiling three times in one drive with one core busy (tools/ci-under-load, run 3 of
+    # 3 on 55fd4c6). Driving beside an open second page is the E-stop test's part.
+    page2.context.close()
+    wait_until(lambda: p2.cid not in st.control()["clients"], "page 2 gone")
+    assert st.control()["controller"] == p1.cid
     drive_forward(st, p1, lapses_allowed=2)
     p1.page.mouse.up()
 
