@@ -6,7 +6,8 @@ The node values depend only on the obstacles, the spacing, the pad and the code 
 them, so they are stored in one ``.npy`` file per SHA-256 of all of those: a changed map, a
 changed parameter or a changed ``grid.py`` / ``obstacles.py`` is another key and a fresh build.
 
-Where: ``$TELEOP_CACHE_DIR`` if set (``off`` turns the cache off), else
+Where: ``$TELEOP_CACHE_DIR`` if set (``off`` turns the cache off), else systemd's
+``$CACHE_DIRECTORY`` (a unit's ``CacheDirectory=``, deploy/systemd), else
 ``$XDG_CACHE_HOME/passive-teleop``, else ``~/.cache/passive-teleop``. The cache can never
 make a start fail: a file that cannot be read (truncated, another shape) is rebuilt and
 replaced, and a directory that cannot be written is skipped with one warning. Daemons that
@@ -41,8 +42,14 @@ def cache_dir() -> Path | None:
     env = os.environ.get(ENV)
     if env is not None:
         return None if env.strip().lower() in ("", "off") else Path(env)
+    systemd = os.environ.get("CACHE_DIRECTORY", "").split(":")[0]
+    if systemd:
+        return Path(systemd)
     xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg) if xdg else Path.home() / ".cache"
+    try:
+        base = Path(xdg) if xdg else Path.home() / ".cache"
+    except RuntimeError:  # no home (a service user without one): no cache
+        return None
     return base / "passive-teleop"
 
 

@@ -100,8 +100,13 @@ def test_off_writes_nothing(obstacles: Obstacles, tmp_path: Path, monkeypatch):
     assert not list(tmp_path.iterdir())
 
 
-def test_the_default_place_is_the_users_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_the_default_place_is_the_services_or_the_users_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+):
     monkeypatch.delenv(grid_cache.ENV, raising=False)
+    monkeypatch.setenv("CACHE_DIRECTORY", f"{tmp_path}/unit:{tmp_path}/other")  # systemd's
+    assert grid_cache.cache_dir() == tmp_path / "unit"
+    monkeypatch.delenv("CACHE_DIRECTORY")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert grid_cache.cache_dir() == tmp_path / "passive-teleop"
     monkeypatch.delenv("XDG_CACHE_HOME")
