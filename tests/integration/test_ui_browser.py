@@ -618,10 +618,23 @@ def test_estop_stops_the_robot_within_200_ms_and_latches_until_reset(
     p1 = open_page(browser, st)
     # an onlooker: presses E-STOP while the operator keeps pushing
     p2 = open_page(browser, st, onlooker=True)
+    # Its panel settled before a click by coordinates: the read-only notice is the last
+    # widget a second browser gets (under load it came seconds after the websocket, and a
+    # click read from the box before it could land beside the button).
+    p2.page.get_by_text(f"Control held by client {p1.cid}").wait_for(timeout=TIMEOUT * 1000)
     t0 = drive_forward(st, p1, lapses_allowed=2)
     try:
         click(p2.page.get_by_role("button", name="E-STOP", exact=True))
-        wait_until(lambda: st.event_time("estop", p2.cid) is not None, "the E-stop at the master")
+
+        def no_estop() -> str:
+            screenshot(p2.page, "estop_not_received")
+            control = st.control()
+            return (
+                f"the E-stop of browser {p2.cid} at the master (clients {control['clients']}, "
+                f"last events {control['events'][-6:]})"
+            )
+
+        wait_until(lambda: st.event_time("estop", p2.cid) is not None, no_estop)
         t_estop = st.event_time("estop", p2.cid)
         assert t_estop is not None and t_estop > t0
         assert_brakes_within(st, t_estop, 0.2)
