@@ -3,8 +3,11 @@
 Usage: python -m bench.bench_startup [--runs N]
 Runs ``teleop slave --help`` N times (CPU of the child, user + system), then starts
 ``teleop slave`` on a free loopback port N times and, for each, times Popen to the first
-``state`` an Observer hears and reads the slave's CPU so far from /proc. Prints medians.
-The test suite starts a few hundred such processes (docs/performance.md, CI).
+``state`` an Observer hears and reads the slave's CPU so far from /proc: once with the
+distance-grid cache off (a map's first start), once with a warm cache in a temporary
+directory (every later start; common/world/grid_cache.py). Prints medians. The user's own
+cache is not touched. The test suite starts a few hundred such processes
+(docs/performance.md, CI).
 """
 
 from __future__ import annotations
@@ -15,9 +18,11 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
+from common.world.grid_cache import ENV as CACHE_ENV
 from tests.integration.conftest import Observer, free_port
 
 TICK = os.sysconf("SC_CLK_TCK")
@@ -33,14 +38,16 @@ def help_cpu() -> float:
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def slave_start() -> tuple[float, float]:
-    """(seconds from Popen to the first state, the slave's CPU [s] by then)."""
+def slave_start(cache: str) -> tuple[float, float]:
+    """(seconds from Popen to the first state, the slave's CPU [s] by then), the slave's
+    grid cache at ``cache`` (a directory, or "off")."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     t0 = time.monotonic()
     proc = subprocess.Popen(
         [sys.executable, "-m", "lab.cli", "slave", "--listen", endpoint],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.STDOUT,
+        env=dict(os.environ, **{CACHE_ENV: cache}),
     )
     obs = Observer(endpoint, feedback=False)
     try:
@@ -60,10 +67,16 @@ def main() -> int:
     args = ap.parse_args()
     helps = [help_cpu() for _ in range(args.runs)]
     print(f"teleop slave --help: {statistics.median(helps):.2f} s of CPU (median of {args.runs})")
-    starts = [slave_start() for _ in range(args.runs)]
-    wall = statistics.median(w for w, _ in starts)
-    cpu = statistics.median(c for _, c in starts)
-    print(f"teleop slave to its first state: {wall:.2f} s, {cpu:.2f} s of CPU (median)")
+    with tempfile.TemporaryDirectory(prefix="bench-grid-cache-") as warm:
+        slave_start(warm)  # fills it
+        for label, cache in (("grid cache off", "off"), ("grid cache warm", warm)):
+            starts = [slave_start(cache) for _ in range(args.runs)]
+            wall = statistics.median(w for w, _ in starts)
+            cpu = statistics.median(c for _, c in starts)
+            print(
+                f"teleop slave to its first state, {label}: {wall:.2f} s, "
+                f"{cpu:.2f} s of CPU (median)"
+            )
     return 0
 
 

@@ -167,18 +167,32 @@ stalled past the slave's 100 ms watchdog (then ``needs_enable_edge`` until a new
 ARIA robot's status past the link's 1 s (``link_down``, then a new session)."""
 
 
-def box_stop(observer: Observer, since: float) -> str:
-    """The first of :data:`BOX_STOPS` in a slave state stamped after ``since``, or ""."""
-    with observer.cond:
-        found = (s.stop_reason for _, s in observer.states if s.stamp > since)
-        return next((r for r in found if r in BOX_STOPS), "")
+class BoxStops:
+    """The first of :data:`BOX_STOPS` in a slave state stamped after this object was made
+    ("" while none), read incrementally: each call looks only at the states that arrived
+    since the last one. (``drive_until`` asks at every put, 500 times a second, while the
+    observer's callback needs the same lock to record the next state: a rescan of every
+    state since the test began, each time, grows with the test, under that lock.)"""
+
+    def __init__(self, observer: Observer) -> None:
+        self.observer = observer
+        with observer.cond:
+            self._next = len(observer.states)
+        self.since = time.monotonic()  # a state stamped after this arrives after _next
+        self.reason = ""
+
+    def __call__(self) -> str:
+        if not self.reason:
+            with self.observer.cond:
+                new = self.observer.states[self._next :]
+                self._next += len(new)
+            found = (s.stop_reason for _, s in new if s.stamp > self.since)
+            self.reason = next((r for r in found if r in BOX_STOPS), "")
+        return self.reason
 
 
-def until_or_box_stop(
-    until: Callable[[], bool], observer: Observer, since: float
-) -> Callable[[], bool]:
-    """``until``, or the slave published one of :data:`BOX_STOPS` after ``since``."""
-    return lambda: until() or bool(box_stop(observer, since))
+def either(a: Callable[[], object], b: Callable[[], object]) -> Callable[[], bool]:
+    return lambda: bool(a()) or bool(b())
 
 
 class FakeMaster:
@@ -272,16 +286,15 @@ class FakeMaster:
         watchdog = SafetyParams().cmd_timeout
         for k in range(1, attempts + 1):
             self.engage(observer)
-            t0 = time.monotonic()
-            last = self.send_for(seconds, True, vel, until=until_or_box_stop(until, observer, t0))
+            stop = BoxStops(observer)
+            last = self.send_for(seconds, True, vel, until=either(until, stop))
             if until():
                 return last
-            stop = box_stop(observer, t0)
             if self.max_gap >= watchdog:
                 why = f"this test's sender stalled {1e3 * self.max_gap:.0f} ms"
-            elif stop:
+            elif stop():
                 why = (
-                    f"the slave stopped ({stop}) with this test's commands at most "
+                    f"the slave stopped ({stop()}) with this test's commands at most "
                     f"{1e3 * self.max_gap:.0f} ms apart: their delivery stalled"
                 )
             else:
@@ -313,10 +326,10 @@ class FakeMaster:
         the slave did."""
         for k in range(1, attempts + 1):
             self.engage(observer)
-            t0 = time.monotonic()
+            stop = BoxStops(observer)
             self.start_stream(True, vel)
             try:
-                observer.wait_for(until_or_box_stop(until, observer, t0), seconds, what)
+                observer.wait_for(either(until, stop), seconds, what)
             except AssertionError as exc:
                 st = observer.last_state()
                 raise AssertionError(
@@ -326,7 +339,7 @@ class FakeMaster:
             if until():
                 return
             self.stop_stream()
-            print(f"{what}, attempt {k}: stopped by {box_stop(observer, t0)} (the box); again")
+            print(f"{what}, attempt {k}: stopped by {stop()} (the box); again")
         raise AssertionError(f"{what}: stopped by the box {attempts} times")
 
     def engage(self, observer: Observer) -> None:

@@ -21,12 +21,7 @@ import pytest
 from common.messages import State
 from tests.integration.amrisim import Amrisim, own_amrisim  # noqa: F401
 from tests.integration.conftest import ROOT, Observer, Proc, longest_gap
-from tests.integration.fault_helpers import (
-    DECEL,
-    FakeMaster,
-    drive_script,
-    script,
-)
+from tests.integration.fault_helpers import DECEL, FakeMaster, drive_script, script
 
 pytestmark = pytest.mark.integration
 
