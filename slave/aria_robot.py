@@ -50,6 +50,10 @@ LINK_DOWN = "link_down"
 SIMULATORS = ("AMRISim", "MobileSim")
 """Robot names (SYNC2 reply) of simulators: their true pose can be set (SIM_SET_POSE)."""
 
+ATTEMPT_GRACE = 2.0
+"""How long past the connect deadline a start waits for the link's attempt to say why it
+failed [s] (the attempt's own deadline is alike; on a busy box it can end later)."""
+
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class AriaPlantParams:
@@ -93,12 +97,16 @@ class AriaRobot:
         self.limits = (robot.accel, robot.decel, robot.turn_accel)
         self.conn = AriaConnection(endpoint, self.plant.aria)
         if not self.conn.wait_generation(0, self.plant.connect_timeout):
-            self.conn.close()
-            raise TeleopError(
-                f"no ARIA robot answered at {endpoint} within "
-                f"{self.plant.connect_timeout:g} s: check that AMRISim/MobileSim runs there "
-                "(or the robot's serial port and baud rate) and that nothing else is connected"
-            )
+            # the attempt in flight has a deadline like ours: let it end and say why
+            why = self.conn.wait_attempt(ATTEMPT_GRACE)
+            if not self.conn.link_up:
+                self.conn.close()
+                raise TeleopError(
+                    f"no ARIA robot answered at {endpoint} within "
+                    f"{self.plant.connect_timeout:g} s: "
+                    + (why or "check that AMRISim/MobileSim runs there (or the robot's serial "
+                       "port and baud rate) and that nothing else is connected")
+                )  # fmt: skip
         self.laser = _Laser(np.linspace(-math.pi / 2, math.pi / 2, 181))
         self.ticks = 0
         self.t = 0.0

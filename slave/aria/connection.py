@@ -84,6 +84,9 @@ class AriaConnection:
         self._client: AriaClient | None = None
         self._up = False
         self._generation = 0
+        self._attempting = False
+        self.last_failure = ""
+        """Why the newest connection attempt or session failed ("" before any did)."""
         self.dropped_commands = 0
         """command()/stop() calls made while the link was down."""
         self._cond = threading.Condition()
@@ -153,6 +156,18 @@ class AriaConnection:
         with self._cond:
             return self._cond.wait_for(lambda: self._up and self._generation > above, timeout)
 
+    def wait_attempt(self, timeout: float) -> str:
+        """Wait up to ``timeout`` [s] for the connection attempt in flight, if any, to end;
+        then why the newest one failed ("" if the link is up or none has failed).
+
+        For a caller whose wait for the link ran out: its deadline and the attempt's
+        (``connect_timeout``) are alike, so on a busy box the caller's can come first and
+        the reason -- nothing listens, no handshake -- would be lost.
+        """
+        with self._cond:
+            self._cond.wait_for(lambda: self._up or not self._attempting, timeout)
+            return "" if self._up else self.last_failure
+
     def wait_down(self, timeout: float) -> bool:
         """Wait up to ``timeout`` [s] for the link to be down."""
         with self._cond:
@@ -160,6 +175,7 @@ class AriaConnection:
 
     def _set(self, up: bool, client: AriaClient | None = None) -> None:
         with self._cond:
+            self._attempting = False
             if up:
                 self._client, self._generation = client, self._generation + 1
             self._up = up
@@ -168,6 +184,8 @@ class AriaConnection:
     def _supervise(self) -> None:
         backoff = self.link.backoff_min
         while not self._closing.is_set():
+            with self._cond:
+                self._attempting = True
             try:
                 client = AriaClient.connect(
                     self.endpoint,
@@ -176,9 +194,16 @@ class AriaConnection:
                     cancel=self._closing,
                 )
             except AriaError as e:
-                if self._closing.is_set():
+                closing = self._closing.is_set()  # then e says only "cancelled"
+                if not closing:
+                    self.failures.count("connect", str(e))  # logged before a waiter wakes
+                with self._cond:
+                    self._attempting = False
+                    if not closing:
+                        self.last_failure = str(e)
+                    self._cond.notify_all()
+                if closing:
                     break
-                self.failures.count("connect", str(e))
                 self._closing.wait(backoff)
                 backoff = min(self.link.backoff_max, max(backoff * 2.0, 0.01))
                 continue
@@ -189,6 +214,7 @@ class AriaConnection:
             self._set(False)
             client.close()
             if why:
+                self.last_failure = why
                 self.failures.count("lost", why)
                 self._closing.wait(backoff)
 

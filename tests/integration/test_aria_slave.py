@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -181,16 +182,22 @@ def engage_and_drive(fm: FakeMaster, observer: Observer, proc: Proc, what: str) 
 def test_nothing_at_the_endpoint_exits_naming_it() -> None:
     from tests.integration.conftest import free_port
 
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    t0 = time.monotonic()
-    res = subprocess.run(
-        [sys.executable, "-m", "lab.cli", "slave", "--plant", "aria", "--aria-endpoint", ep,
-         "--listen", f"tcp/127.0.0.1:{free_port()}"],
-        cwd=ROOT, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+    # bound, not listening: refused, and no other test's process can start listening there
+    with socket.socket() as closed:
+        closed.bind(("127.0.0.1", 0))
+        ep = f"tcp/127.0.0.1:{closed.getsockname()[1]}"
+        t0 = time.monotonic()
+        res = subprocess.run(
+            [sys.executable, "-m", "lab.cli", "slave", "--plant", "aria", "--aria-endpoint", ep,
+             "--listen", f"tcp/127.0.0.1:{free_port()}"],
+            cwd=ROOT, capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
     took = time.monotonic() - t0
     assert res.returncode == 2, res.stderr[-2000:]
-    assert ep in res.stderr and "no ARIA robot answered" in res.stderr
+    # the error names the endpoint and the cause, however the deadlines fell on a busy box
+    assert f"no ARIA robot answered at {ep} within 10 s: nothing listens at {ep}" in res.stderr, (
+        res.stderr[-2000:]
+    )
     # The spec: a clear error within 15 s of trying (the connect deadline is 10 s). Timed by
     # the slave's own log stamps, from its last line before connecting to its giving up, so
     # that a busy box's slow interpreter start (imports, the map) is not counted.
