@@ -1,6 +1,7 @@
 """Both 1 kHz loops while a browser shows the operator UI: what a user's small machine does.
 
 Usage: python -m bench.bench_ui_load [--seconds S] [--no-browser] [--no-realtime] [--pages N]
+                                     [--ui-rate HZ]
 
 Starts what ``make demo`` starts, with its defaults: ``teleop slave`` and ``teleop master
 --device viser`` on free loopback ports (the master also listening on one, so this process
@@ -134,8 +135,12 @@ def main() -> None:
     parser.add_argument(
         "--no-realtime", action="store_true", help="pass --no-realtime to both daemons"
     )
+    parser.add_argument(
+        "--ui-rate", type=float, help="pass --ui-rate HZ to the master (default: its own)"
+    )
     args = parser.parse_args()
     rt = ["--no-realtime"] if args.no_realtime else []
+    ui = ["--ui-rate", f"{args.ui_rate:g}"] if args.ui_rate is not None else []
     ep = f"tcp/127.0.0.1:{free_port()}"
     web = free_port()
     tmp = Path(tempfile.mkdtemp(prefix="bench-ui-load-"))
@@ -155,8 +160,9 @@ def main() -> None:
         f'{{ mode: "peer", connect: {{ endpoints: ["{ep}"] }}, '
         f'listen: {{ endpoints: ["{master_ep}"] }} }}\n'
     )
+    master = ["master", "--device", "viser", "--zenoh-config", str(zcfg), "--port", str(web)]
     procs["master"] = subprocess.Popen(
-        [*cmd, "master", "--device", "viser", "--zenoh-config", str(zcfg), "--port", str(web), *rt],
+        [*cmd, *master, *rt, *ui],
         stdout=logs["master"].open("wb"),
         stderr=subprocess.STDOUT,
         env=env,
