@@ -1,10 +1,13 @@
 """Build (or remove) the mypyc-compiled per-tick modules listed in common/native.py.
 
-Usage: python tools/native.py build | clean | sources | status [--quiet]
+Usage: python tools/native.py build [--no-cache] | clean | sources | status [--quiet]
 
 ``build`` compiles common.native.MODULES in place (C extensions next to the sources, one
 shared runtime library common/_native__mypyc*.so) and records each source's SHA-256 in
-common/_native.json, which the packages check on import. ``clean`` removes exactly those
+common/_native.json, which the packages check on import. A build of sources, settings and
+toolchain built before on this machine copies that build's output from the cache instead
+(tools/native_cache.py; ``--no-cache`` compiles anyway, ``TELEOP_CACHE_DIR=off`` never
+caches). ``clean`` removes exactly those
 files, and any extension left from an earlier module list. ``sources`` prints the source
 paths (the Makefile's dependencies); ``status`` says which modules are compiled and current
 (exit 1 unless all are). Building needs mypy (the test extra) and a C compiler; running the
@@ -28,13 +31,39 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("common", "master", "slave", "lab")
 
 
-def load_native() -> ModuleType:
-    """common/native.py, loaded by path (the packages may refuse to import while stale)."""
-    spec = importlib.util.spec_from_file_location("_teleop_native", ROOT / "common/native.py")
+def load_native(name: str = "native") -> ModuleType:
+    """common/<name>.py, loaded by path (the packages may refuse to import while stale)."""
+    spec = importlib.util.spec_from_file_location(f"_teleop_{name}", ROOT / f"common/{name}.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+BUILD_CODE = ("pyproject.toml", "tools/native.py", "tools/fast_init.py", "tools/native_cache.py")
+"""What the build reads besides the packages' sources (mypy's settings, the build itself)."""
+
+
+def build_inputs() -> list[Path]:
+    """Every file the build's output depends on: mypy analyses all the packages' sources."""
+    return [p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py")] + [
+        ROOT / f for f in BUILD_CODE
+    ]
+
+
+def built_files(native: ModuleType) -> list[Path]:
+    """The files a build leaves in the tree (the manifest aside)."""
+    group = native.GROUP.replace(".", "/")
+    runtime = sorted((ROOT / group).parent.glob(Path(group).name + "__mypyc*"))
+    return runtime + [p for m in native.MODULES for p in native.extensions(m)]
+
+
+def write_manifest(native: ModuleType) -> None:
+    manifest = {
+        m: {"sha256": native.source_hash(m), "stamp": native.source_stamp(m)}
+        for m in native.MODULES
+    }
+    native.MANIFEST.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
 
 
 def clean(native: ModuleType) -> list[Path]:
@@ -110,7 +139,31 @@ def build_copy(native: ModuleType, src: Path) -> dict[str, list[str]]:
     return done
 
 
-def build(native: ModuleType) -> None:
+def build(native: ModuleType, use_cache: bool = True) -> None:
+    import native_cache
+
+    t0 = time.monotonic()
+    folder = load_native("cache_dir").cache_dir() if use_cache else None
+    k = native_cache.key(ROOT, build_inputs()) if folder is not None else None
+    if folder is not None and k is not None:
+        clean(native)
+        entry = folder / "native" / k
+        if native_cache.restore(ROOT, entry) is not None:
+            write_manifest(native)
+            if all(native.extensions(m) for m in native.MODULES):
+                print(
+                    f"native: {len(native.MODULES)} modules as built before, from the build "
+                    f"cache {entry} in {time.monotonic() - t0:.1f} s (same sources, settings "
+                    "and toolchain; `python tools/native.py build --no-cache` compiles them)"
+                )
+                return
+            print(f"native: the build cache entry {entry} lacks modules; compiling")
+    compile_all(native)
+    if folder is not None and k is not None:
+        native_cache.store(ROOT, folder, k, built_files(native))
+
+
+def compile_all(native: ModuleType) -> None:
     from mypyc.build import mypycify  # the build needs mypy; running the result does not
     from setuptools import Distribution
 
@@ -151,11 +204,7 @@ def build(native: ModuleType) -> None:
             for built in (src / pkg).rglob("*"):
                 if built.name.endswith(suffixes):
                     shutil.move(built, ROOT / built.relative_to(src))
-    manifest = {
-        m: {"sha256": native.source_hash(m), "stamp": native.source_stamp(m)}
-        for m in native.MODULES
-    }
-    native.MANIFEST.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    write_manifest(native)
     missing = [m for m in native.MODULES if not native.extensions(m)]
     if missing:
         sys.exit(f"native: the build produced no extension for {', '.join(missing)}")
@@ -166,7 +215,7 @@ def main(argv: list[str]) -> int:
     native = load_native()
     cmd = argv[0] if argv else "status"
     if cmd == "build":
-        build(native)
+        build(native, use_cache="--no-cache" not in argv)
         # Freeing mypy's object graph at interpreter exit takes seconds, and nothing is left
         # to clean up: leave at once.
         sys.stdout.flush()

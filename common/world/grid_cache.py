@@ -6,13 +6,12 @@ The node values depend only on the obstacles, the spacing, the pad and the code 
 them, so they are stored in one ``.npy`` file per SHA-256 of all of those: a changed map, a
 changed parameter or a changed ``grid.py`` / ``obstacles.py`` is another key and a fresh build.
 
-Where: ``$TELEOP_CACHE_DIR`` if set (``off`` turns the cache off), else systemd's
-``$CACHE_DIRECTORY`` (a unit's ``CacheDirectory=``, deploy/systemd), else
-``$XDG_CACHE_HOME/passive-teleop``, else ``~/.cache/passive-teleop``. The cache can never
-make a start fail: a file that cannot be read (truncated, another shape) is rebuilt and
-replaced, and a directory that cannot be written is skipped with one warning. Daemons that
-start together may both build; each writes a temporary file and renames it into place, so a
-reader sees a whole file or none.
+Where: :func:`common.cache_dir.cache_dir` (``$TELEOP_CACHE_DIR``, ``off`` for none, else the
+unit's or the user's cache directory). The cache can never make a start fail: a file that
+cannot be read (truncated, another shape) is rebuilt and replaced, and a directory that
+cannot be written is skipped with one warning. Daemons that start together may both build;
+each writes a temporary file and renames it into place, so a reader sees a whole file or
+none.
 """
 
 from __future__ import annotations
@@ -25,32 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
+from common.cache_dir import ENV as ENV  # re-exported: the cache's switch
+from common.cache_dir import cache_dir as cache_dir
 from common.world.grid import DistanceGrid
 from common.world.obstacles import Obstacles
 
 log = logging.getLogger(__name__)
 
-ENV = "TELEOP_CACHE_DIR"
 FORMAT = b"distance-grid 1"
 """Bumped if the file's layout changes (the code that computes the values is in the key)."""
 _SOURCES = ("grid.py", "obstacles.py")
 _warned: set[str] = set()
-
-
-def cache_dir() -> Path | None:
-    """The directory grids are kept in, or None when the cache is off."""
-    env = os.environ.get(ENV)
-    if env is not None:
-        return None if env.strip().lower() in ("", "off") else Path(env)
-    systemd = os.environ.get("CACHE_DIRECTORY", "").split(":")[0]
-    if systemd:
-        return Path(systemd)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    try:
-        base = Path(xdg) if xdg else Path.home() / ".cache"
-    except RuntimeError:  # no home (a service user without one): no cache
-        return None
-    return base / "passive-teleop"
 
 
 def key(obstacles: Obstacles, spacing: float, pad: float) -> str | None:
