@@ -147,7 +147,7 @@ class SlaveStep:
         for _ in range(steps):
             tick = robot.step(command)
             new_scan = new_scan or tick.new_scan
-        self._update_mode(decision.drive, decision.stop_reason, tick)
+        self._update_mode(decision.drive, decision.stop_reason, tick, now)
         scan = None
         if new_scan:
             sup.scan(now)
@@ -187,12 +187,16 @@ class SlaveStep:
         self.mode = Mode("stopped", "shutdown")
         return fb, self.state_msg(now, tick, "")
 
-    def _update_mode(self, drive: bool, reason: str, tick: Tick) -> None:
+    def _update_mode(self, drive: bool, reason: str, tick: Tick, now: float) -> None:
         if reason and reason != self.mode.reason:
             if reason == SCAN_STALE:
+                last = self.supervisor.last_scan
                 log.warning(
-                    "robot stopping: scan stale (no laser scan for more than %.2f s)",
+                    "robot stopping: scan stale (no laser scan for more than %.2f s: the newest,"
+                    " scan %d, is %.3f s old)",
                     self.config.safety.scan_timeout,
+                    self.scan_seq,
+                    now - last if last is not None else math.inf,
                 )
             else:
                 log.info("robot stopping: %s", reason)

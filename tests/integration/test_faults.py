@@ -403,41 +403,82 @@ def seq_of(data: bytes) -> int:
     return int(msgpack.unpackb(data)["seq"])
 
 
+class ScanLostError(AssertionError):
+    """The observer lacks the slave's newest scan: the box dropped the message on its way
+    (the slave's publishers DROP when Zenoh's queue is full, a loop must not block), so the
+    stop cannot be timed from it."""
+
+
 def test_frozen_laser_stops_the_robot_within_the_scan_timeout_and_says_why(
+    procs, tmp_path: Path
+) -> None:
+    for attempt in range(3):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        obs = FaultObserver(endpoint)
+        try:
+            frozen_laser_stop(procs, endpoint, obs, tmp_path / f"try{attempt}")
+            return
+        except ScanLostError as exc:
+            print(f"attempt {attempt + 1}: {exc}; again with a new pair")
+        finally:
+            obs.close()
+    pytest.fail("the observer lacked the slave's newest scan in 3 runs")
+
+
+def frozen_laser_stop(  # type: ignore[no-untyped-def]
     procs, endpoint: str, obs: FaultObserver, tmp_path: Path
 ) -> None:
     # frozen 3 s after the robot first drives (the slave counts from then, so a master slow
     # to come up on a busy box still finds the robot up to speed when the laser stops)
+    tmp_path.mkdir()
     slave = start_slave(procs, endpoint, "--inject-fault", "laser-freeze@3")
     obs.wait_for(lambda: bool(obs.states), 20, "slave state")
     path = drive_script(tmp_path / "drive.toml", 30.0, 0.0, 0.5)
-    start_master(procs, endpoint, path, obs)
+    master = start_master(procs, endpoint, path, obs)
     obs.wait_for(
         lambda: obs.last_state().stop_reason == "scan_stale" and obs.last_state().speed[0] < 1e-3,
         20,
         "stopped for a stale scan",
     )
+    # the slave's warning names its newest scan: the stop is timed from that one's stamp
+    said = re.search(r"scan stale .*the newest, scan (\d+), is ([\d.]+) s old", slave.output())
+    assert said is not None, slave.output()[-2000:]
+    newest, age = int(said[1]), float(said[2])
     with obs.cond:
-        t_scan = obs.scans[-1][1].stamp  # the newest scan the slave took
+        scans = {sc.seq: sc.stamp for _, sc in obs.scans}
         states = [s for _, s in obs.states]
+    if newest not in scans:
+        master.stop()
+        slave.stop()
+        raise ScanLostError(f"scan {newest} never arrived (the last that did: {max(scans)})")
+    t_scan = scans[newest]
     was = [s for s in states if s.stamp <= t_scan]
     assert was[-1].mode == "driving" and was[-1].speed[0] > 0.2  # it was driving then
-    first = next(s for s in states if s.stamp > t_scan and s.mode != "driving")
+    i = next(i for i, s in enumerate(states) if s.stamp > t_scan and s.mode != "driving")
+    first, before = states[i], states[i - 1]
     assert first.stop_reason == "scan_stale"
     delay = first.stamp - t_scan
-    # stale after scan_timeout = 0.5 s, seen through the 20 ms state period, plus how late the
-    # slave's own ticks ran meanwhile (its feedback stamps)
+    # stale after scan_timeout = 0.5 s, seen through the 20 ms state period (one more for each
+    # state between the last driving one and the first stopped one that did not arrive), plus
+    # how late the slave's own ticks ran meanwhile (its feedback stamps)
     with obs.cond:
         ticks = [f.stamp for _, f in obs.feedback if t_scan <= f.stamp <= first.stamp]
     late = longest_gap(ticks)
-    assert 0.5 - 0.001 <= delay <= 0.5 + 0.001 + STATE_PERIOD + late, (delay, late)
-    print(f"laser frozen: stop decided {1e3 * delay:.0f} ms after the last scan")
+    periods = first.seq - before.seq
+    bound = 0.5 + 0.001 + STATE_PERIOD * periods + late
+    figures = (
+        f"delay {delay:.4f} s, bound {bound:.4f} s ({periods} state periods, ticks up to "
+        f"{late:.4f} s apart); the slave's own age of the scan {age:.3f} s"
+    )
+    assert 0.5 - 0.001 <= delay <= bound, figures
+    # the slave decided at its first tick past the timeout (its log rounds to 1 ms)
+    assert 0.5 - 0.0005 <= age <= 0.5 + 0.0005 + late, figures
+    print(f"laser frozen: stop decided {1e3 * delay:.0f} ms after the last scan ({figures})")
     t_stop = time.monotonic()
     obs.wait_until(t_stop + 1.0)  # commands keep coming, deadman held: it stays stopped
     tail = obs.states_since(t_stop)
     assert tail and all(s.speed[0] < 1e-3 and s.stop_reason == "scan_stale" for s in tail)
     assert obs.last_state().contacts == 0
-    assert "scan stale" in slave.output()
     assert "fault injected: laser frozen" in slave.output()
 
 
