@@ -144,6 +144,15 @@ def longest_gap(stamps: Sequence[float]) -> float:
     return max((b - a for a, b in itertools.pairwise(sorted(stamps))), default=0.0)
 
 
+def state_periods(states: Sequence[State], first: State) -> int:
+    """State periods from the last of ``states`` before ``first`` to ``first``, by their seq:
+    1 if none between them was lost, more for each a busy box dropped on its way (the loop's
+    publishers DROP rather than block). A bound that sees a decision "through the state
+    period" allows this many."""
+    before = [s.seq for s in states if s.seq < first.seq]
+    return first.seq - max(before) if before else 1
+
+
 _STOPPED = re.compile(r"stopped cleanly, ([\d.]+) s after (\w+)")
 
 

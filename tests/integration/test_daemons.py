@@ -19,7 +19,7 @@ from common.keys import Keys
 from common.messages import Reset, ResetReply
 from common.rate import BESIDE_PRIORITY
 from slave.node import SlaveConfig
-from tests.integration.conftest import Observer, longest_gap, shutdown_seconds
+from tests.integration.conftest import Observer, longest_gap, shutdown_seconds, state_periods
 from tests.integration.fault_helpers import FIRST_PRESS_S, FORWARD, FakeMaster, drive_script, script
 
 pytestmark = pytest.mark.integration
@@ -88,8 +88,9 @@ def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
         "robot stopped",
     )
     with observer.cond:
-        after = [s for _, s in observer.states if s.stamp > killed]
+        states = [s for _, s in observer.states]
         fbs = [f for _, f in observer.feedback]
+    after = [s for s in states if s.stamp > killed]
     decided = next(s for s in after if s.mode != "driving")
     stopped = next(s for s in after if s.speed[0] < 1e-3)
     v = max([v] + [s.speed[0] for s in after])  # it may still speed up until the decision
@@ -104,12 +105,14 @@ def test_kill_minus_9_master_stops_the_robot_and_a_new_master_needs_an_edge(
     late = longest_gap([f.stamp for f in fbs if t_applied <= f.stamp <= decided.stamp])
     watchdog = decided.stamp - t_applied
     braking = stopped.plant_time - decided.plant_time
+    periods = state_periods(states, decided)  # > 1 if the box dropped states on the way
     figures = (
-        f"watchdog {1e3 * watchdog:.0f} ms (slave ticks at most {1e3 * late:.1f} ms apart), "
-        f"braking {braking:.3f} s of plant time from v = {v:.2f} m/s"
+        f"watchdog {1e3 * watchdog:.0f} ms (slave ticks at most {1e3 * late:.1f} ms apart, "
+        f"seen through {periods} state period(s)), braking {braking:.3f} s of plant time "
+        f"from v = {v:.2f} m/s"
     )
     print(figures)
-    assert watchdog <= 0.1 + STATE_PERIOD + late, figures
+    assert watchdog <= 0.1 + STATE_PERIOD * periods + late, figures
     assert braking <= 1.1 * v / DECEL + STATE_PERIOD, figures
     assert observer.last_state().contacts == 0
     held = script(tmp_path / "held.toml", [(4.0, 0.0, 0.8, True)])  # deadman held from the start

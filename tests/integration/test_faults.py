@@ -30,7 +30,7 @@ from common.keys import Keys
 from common.messages import Cmd, MasterStatus, State
 from master.force_render import ForceRenderParams
 from master.node import STATUS_RATE
-from tests.integration.conftest import Proc, free_port, longest_gap, shutdown_seconds
+from tests.integration.conftest import Proc, free_port, longest_gap, shutdown_seconds, state_periods
 from tests.integration.fault_helpers import (
     DECEL,
     FIRST_PRESS_S,
@@ -162,11 +162,13 @@ def assert_stops_in_budget(
     late = longest_gap(ticks)
     delay = first_stop.stamp - t_applied
     transport = t_applied - t_last
+    periods = state_periods(states, first_stop)  # > 1 if the box dropped states on the way
     figures = (
         f"stop decided {1e3 * delay:.0f} ms after the command applied (slave ticks at most "
-        f"{1e3 * late:.1f} ms apart; delivery took {1e3 * transport:.1f} ms)"
+        f"{1e3 * late:.1f} ms apart; delivery took {1e3 * transport:.1f} ms; seen through "
+        f"{periods} state period(s))"
     )
-    assert delay <= 0.1 + 0.001 + STATE_PERIOD + late, figures
+    assert delay <= 0.1 + 0.001 + STATE_PERIOD * periods + late, figures
     x0, y0, _ = pose_at(states, t_applied)
     # v: the speed it stops from (it may still accelerate at 0.3 m/s² during the timeout)
     v = max(s.speed[0] for s in states if s.stamp >= t_applied - 0.02)
@@ -454,8 +456,7 @@ def frozen_laser_stop(  # type: ignore[no-untyped-def]
     t_scan = scans[newest]
     was = [s for s in states if s.stamp <= t_scan]
     assert was[-1].mode == "driving" and was[-1].speed[0] > 0.2  # it was driving then
-    i = next(i for i, s in enumerate(states) if s.stamp > t_scan and s.mode != "driving")
-    first, before = states[i], states[i - 1]
+    first = next(s for s in states if s.stamp > t_scan and s.mode != "driving")
     assert first.stop_reason == "scan_stale"
     delay = first.stamp - t_scan
     # stale after scan_timeout = 0.5 s, seen through the 20 ms state period (one more for each
@@ -464,7 +465,7 @@ def frozen_laser_stop(  # type: ignore[no-untyped-def]
     with obs.cond:
         ticks = [f.stamp for _, f in obs.feedback if t_scan <= f.stamp <= first.stamp]
     late = longest_gap(ticks)
-    periods = first.seq - before.seq
+    periods = state_periods(states, first)
     bound = 0.5 + 0.001 + STATE_PERIOD * periods + late
     figures = (
         f"delay {delay:.4f} s, bound {bound:.4f} s ({periods} state periods, ticks up to "
