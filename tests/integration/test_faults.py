@@ -452,7 +452,9 @@ def frozen_laser_stop(  # type: ignore[no-untyped-def]
     if newest not in scans:
         master.stop()
         slave.stop()
-        raise ScanLostError(f"scan {newest} never arrived (the last that did: {max(scans)})")
+        raise ScanLostError(
+            f"scan {newest} never arrived (the last that did: {max(scans, default=None)})"
+        )
     t_scan = scans[newest]
     was = [s for s in states if s.stamp <= t_scan]
     assert was[-1].mode == "driving" and was[-1].speed[0] > 0.2  # it was driving then
