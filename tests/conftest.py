@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import socket
 from collections.abc import Iterator
 
 import pytest
@@ -24,3 +25,13 @@ def grid_cache_of_this_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator
         os.environ.pop(GRID_CACHE_ENV, None)
     else:
         os.environ[GRID_CACHE_ENV] = before
+
+
+@pytest.fixture
+def closed_port() -> Iterator[int]:
+    """A loopback port bound but not listening, for the test's duration: a connection to it
+    is refused, and no other process can start listening there (a port only found free,
+    ``free_port``, could be taken by another test's process before it is used)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        yield int(s.getsockname()[1])

@@ -140,34 +140,34 @@ def build_copy(native: ModuleType, src: Path) -> dict[str, list[str]]:
 
 
 def build(native: ModuleType, use_cache: bool = True) -> None:
+    """Restore the build of these inputs from the cache, or compile it (and keep it there)."""
     import native_cache
 
     t0 = time.monotonic()
+    clean(native)
     folder = load_native("cache_dir").cache_dir() if use_cache else None
     k = native_cache.key(ROOT, build_inputs()) if folder is not None else None
-    if folder is not None and k is not None:
-        clean(native)
-        entry = folder / "native" / k
-        if native_cache.restore(ROOT, entry) is not None:
-            write_manifest(native)
-            if all(native.extensions(m) for m in native.MODULES):
-                print(
-                    f"native: {len(native.MODULES)} modules as built before, from the build "
-                    f"cache {entry} in {time.monotonic() - t0:.1f} s (same sources, settings "
-                    "and toolchain; `python tools/native.py build --no-cache` compiles them)"
-                )
-                return
-            print(f"native: the build cache entry {entry} lacks modules; compiling")
+    if folder is None or k is None:
+        compile_all(native)
+        return
+    entry = folder / "native" / k
+    if native_cache.restore(ROOT, entry) is not None:  # every stored file verified
+        write_manifest(native)
+        print(
+            f"native: {len(native.MODULES)} modules as built before, from the build cache "
+            f"{entry} in {time.monotonic() - t0:.2f} s (same sources, settings and toolchain; "
+            "`python tools/native.py build --no-cache` compiles them)"
+        )
+        return
     compile_all(native)
-    if folder is not None and k is not None:
-        native_cache.store(ROOT, folder, k, built_files(native))
+    native_cache.store(ROOT, folder, k, built_files(native))
 
 
 def compile_all(native: ModuleType) -> None:
+    """Compile MODULES into a tree without extensions (:func:`clean` first)."""
     from mypyc.build import mypycify  # the build needs mypy; running the result does not
     from setuptools import Distribution
 
-    clean(native)
     t0 = time.monotonic()
     paths = [str(native.source(m).relative_to(ROOT)) for m in native.MODULES]
     print(f"native: compiling {len(paths)} modules with mypyc (a C compiler runs; about a minute)")

@@ -7,8 +7,8 @@ pyproject.toml (mypy's settings), the interpreter, mypy, setuptools and the C co
 build stores what it produced under the SHA-256 of all of those, in ``native/<key>/`` of the
 cache directory (``common/cache_dir.py``: ``$TELEOP_CACHE_DIR``, ``off`` for none), and a
 build whose key is there copies the files into place instead — a second clone, a git
-worktree, a CI run of a commit built before on that machine. Anything else is another key and
-a real build.
+worktree, a rebuild after ``make clean`` (not CI: ``.ci/run`` gets a new HOME each time).
+Anything else is another key and a real build.
 
 A stored entry lists each file's SHA-256; an entry with a file missing or changed is removed
 and the build runs. The newest :data:`KEEP` entries are kept (5-6 MB each). A cache that

@@ -23,7 +23,6 @@ from slave.aria.errors import AriaConnectError
 from slave.aria.packet import HEADER, Packet, PacketReader, frame
 from slave.aria.params import AriaParams
 from tests.integration import amrisim
-from tests.integration.amrisim import free_port
 from tests.unit import aria_captures as cap
 
 pytestmark = pytest.mark.integration
@@ -125,19 +124,21 @@ def robot(conn: socket.socket, peer: FakePeer) -> None:
             k += 1
 
 
-def test_nothing_listening_is_a_clear_error_within_the_deadline() -> None:
-    ep = f"tcp/127.0.0.1:{free_port()}"
+def test_nothing_listening_is_a_clear_error_within_the_deadline(closed_port: int) -> None:
+    ep = f"tcp/127.0.0.1:{closed_port}"
     t0 = time.monotonic()
     with pytest.raises(AriaConnectError, match=f"nothing listens at {ep}"):
         AriaClient.connect(ep, deadline=2.0)
     assert time.monotonic() - t0 < 2.0 + 1.0
 
 
-def test_closing_a_connection_whose_robot_is_gone_ends_its_retries_at_once() -> None:
+def test_closing_a_connection_whose_robot_is_gone_ends_its_retries_at_once(
+    closed_port: int,
+) -> None:
     """Nothing listens and the connect deadline is long: close() must not wait it out (the
     supervisor slept through refused connections, so a slave whose AMRISim had died took
     5.5 s to stop on SIGTERM and was killed by its tests' 5 s grace)."""
-    ep = f"tcp/127.0.0.1:{free_port()}"
+    ep = f"tcp/127.0.0.1:{closed_port}"
     conn = AriaConnection(ep, link=LinkParams(connect_timeout=600.0))
     assert not conn.wait_generation(0, 0.3)  # retrying refused connections meanwhile
     conn.close()  # joins the supervisor for at most sync_timeout + 5 s

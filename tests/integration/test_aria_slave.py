@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -179,19 +178,16 @@ def engage_and_drive(fm: FakeMaster, observer: Observer, proc: Proc, what: str) 
         raise AssertionError(f"{exc}; slave log tail:\n{proc.output()[-3000:]}") from exc
 
 
-def test_nothing_at_the_endpoint_exits_naming_it() -> None:
+def test_nothing_at_the_endpoint_exits_naming_it(closed_port: int) -> None:
     from tests.integration.conftest import free_port
 
-    # bound, not listening: refused, and no other test's process can start listening there
-    with socket.socket() as closed:
-        closed.bind(("127.0.0.1", 0))
-        ep = f"tcp/127.0.0.1:{closed.getsockname()[1]}"
-        t0 = time.monotonic()
-        res = subprocess.run(
-            [sys.executable, "-m", "lab.cli", "slave", "--plant", "aria", "--aria-endpoint", ep,
-             "--listen", f"tcp/127.0.0.1:{free_port()}"],
-            cwd=ROOT, capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+    ep = f"tcp/127.0.0.1:{closed_port}"  # refused, and nobody else's while the slave tries
+    t0 = time.monotonic()
+    res = subprocess.run(
+        [sys.executable, "-m", "lab.cli", "slave", "--plant", "aria", "--aria-endpoint", ep,
+         "--listen", f"tcp/127.0.0.1:{free_port()}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
     took = time.monotonic() - t0
     assert res.returncode == 2, res.stderr[-2000:]
     # the error names the endpoint and the cause, however the deadlines fell on a busy box

@@ -3,21 +3,10 @@
 from __future__ import annotations
 
 import logging
-import socket
-from collections.abc import Iterator
 
 import pytest
 
 from slave.aria.connection import AriaConnection, LinkParams
-
-
-@pytest.fixture
-def closed_port() -> Iterator[int]:
-    """A loopback port bound but not listening: a connection to it is refused, and no other
-    process can take it while the test runs (a port only found free could be)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        yield int(s.getsockname()[1])
 
 
 def test_a_caller_whose_wait_ends_first_still_learns_why(

@@ -6,6 +6,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
+import shutil
 from pathlib import Path
 from types import ModuleType
 
@@ -136,3 +137,56 @@ def test_the_build_keys_every_package_source_and_its_own_code() -> None:
     assert "tools/fast_init.py" in inputs
     for pkg in tool.PACKAGES:  # mypy reads them all, compiled or not
         assert {p.relative_to(REPO).as_posix() for p in (REPO / pkg).rglob("*.py")} <= inputs
+
+
+def test_a_build_restores_what_a_build_of_the_same_inputs_kept_and_writes_its_manifest(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """tools/native.py's build on a copy of this tree: the first compiles (here: writes dummy
+    extensions) and keeps them, the second copies them back without compiling, with a
+    manifest the packages' import check accepts. (CI never reaches this path itself: its
+    HOME, and so the cache, is new at every run.)"""
+    import importlib.machinery
+
+    root = tmp_path / "tree"
+    skip = shutil.ignore_patterns("__pycache__", "*.so", "_native.json")
+    tool = load("native")
+    for pkg in tool.PACKAGES:
+        shutil.copytree(REPO / pkg, root / pkg, ignore=skip)
+    for rel in tool.BUILD_CODE:
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / rel, root / rel)
+    spec = importlib.util.spec_from_file_location("_native_of_copy", root / "common/native.py")
+    assert spec is not None and spec.loader is not None
+    native = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(native)
+    monkeypatch.setattr(tool, "ROOT", root)
+    monkeypatch.setenv("TELEOP_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.syspath_prepend(str(REPO / "tools"))  # the build imports native_cache
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    group = root / (native.GROUP.replace(".", "/") + "__mypyc" + suffix)
+
+    def fake_compile(_: ModuleType) -> None:
+        group.write_bytes(b"runtime")
+        for m in native.MODULES:
+            native.source(m).with_suffix(suffix).write_bytes(m.encode())
+        tool.write_manifest(native)
+
+    monkeypatch.setattr(tool, "compile_all", fake_compile)
+    tool.build(native)
+    assert "as built before" not in capsys.readouterr().out
+    assert len(list((tmp_path / "cache" / "native").iterdir())) == 1  # kept under its key
+
+    def no_compile(_: ModuleType) -> None:
+        raise AssertionError("compiled although the cache had this build")
+
+    monkeypatch.setattr(tool, "compile_all", no_compile)
+    tool.build(native)
+    assert "as built before, from the build cache" in capsys.readouterr().out
+    assert group.read_bytes() == b"runtime"
+    for m in native.MODULES:
+        assert [p.read_bytes() for p in native.extensions(m)] == [m.encode()]
+    assert all(native.stale(pkg, thorough=True) == [] for pkg in tool.PACKAGES)
+    (root / "slave" / "sim.py").write_text("X = 2\n")  # another input: another key, a build
+    with pytest.raises(AssertionError, match="compiled although"):
+        tool.build(native)
